@@ -1,0 +1,83 @@
+// File helpers: read_file, atomic_write (temp file + fsync + rename), make_dirs.
+#include "m2c/io/file.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "m2c/base/error.h"
+
+namespace m2c::io {
+
+std::vector<uint8_t> read_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) {
+    throw Error(str_cat("cannot open '", path, "': ", std::strerror(errno)),
+                "check that the path exists and is readable");
+  }
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw Error(str_cat("'", path, "' is a directory"));
+  std::vector<uint8_t> out((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  if (f.bad()) throw Error(str_cat("read error on '", path, "'"));
+  return out;
+}
+
+std::string read_text_file(const std::string& path) {
+  auto b = read_file(path);
+  return std::string(b.begin(), b.end());
+}
+
+bool file_exists(const std::string& path) {
+  std::error_code ec;
+  return std::filesystem::is_regular_file(path, ec);
+}
+
+void make_dirs(const std::string& path) {
+  if (path.empty()) return;
+  std::error_code ec;
+  std::filesystem::create_directories(path, ec);
+  if (ec) throw Error(str_cat("cannot create directory '", path, "': ", ec.message()));
+}
+
+void atomic_write(const std::string& path, std::span<const uint8_t> bytes) {
+  const std::string tmp = str_cat(path, ".tmp.", ::getpid());
+  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    throw Error(str_cat("cannot write '", path, "': ", std::strerror(errno)),
+                "check that the directory exists and is writable");
+  }
+  size_t off = 0;
+  while (off < bytes.size()) {
+    ssize_t n = ::write(fd, bytes.data() + off, bytes.size() - off);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int e = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      throw Error(str_cat("write to '", path, "' failed: ", std::strerror(e)));
+    }
+    off += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    const int e = errno;
+    ::unlink(tmp.c_str());
+    throw Error(str_cat("write to '", path, "' failed: ", std::strerror(e)));
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int e = errno;
+    ::unlink(tmp.c_str());
+    throw Error(str_cat("cannot rename '", tmp, "' to '", path, "': ", std::strerror(e)));
+  }
+}
+
+void atomic_write_text(const std::string& path, const std::string& text) {
+  atomic_write(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()),
+                                              text.size()));
+}
+
+}  // namespace m2c::io

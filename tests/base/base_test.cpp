@@ -1,0 +1,89 @@
+// Tests of the base layer: error formatting, the RNG's determinism and state round trip.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "m2c/base/error.h"
+#include "m2c/base/log.h"
+#include "m2c/base/rng.h"
+
+namespace m2c {
+
+TEST(Error, CheckThrowsWithMessageAndLocation) {
+  try {
+    M2C_CHECK(1 + 1 == 3, "shape mismatch: ", 2, " vs ", 3);
+    FAIL() << "no throw";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("shape mismatch: 2 vs 3"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("base_test.cpp:"), std::string::npos);
+  }
+  EXPECT_NO_THROW(M2C_CHECK(true, "never"));
+}
+
+TEST(Rng, DeterministicPerSeedAndDistinctAcrossSeeds) {
+  Rng a(42), b(42), c(43);
+  for (int i = 0; i < 100; ++i) {
+    const uint64_t x = a.next_u64();
+    EXPECT_EQ(x, b.next_u64());
+    EXPECT_NE(x, c.next_u64());
+  }
+}
+
+TEST(Rng, StateRoundTripResumesTheStream) {
+  Rng a(7);
+  for (int i = 0; i < 11; ++i) a.normal();  // leaves a cached normal
+  const Rng::State st = a.state();
+  std::vector<double> want;
+  for (int i = 0; i < 20; ++i) want.push_back(a.normal() + a.uniform());
+  Rng b(0);
+  b.set_state(st);
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(b.normal() + b.uniform(), want[i]);
+}
+
+TEST(Rng, MomentsOfUniformAndNormal) {
+  Rng r(1);
+  const int n = 200000;
+  double su = 0, sn = 0, sn2 = 0;
+  for (int i = 0; i < n; ++i) {
+    const float u = r.uniform();
+    ASSERT_GE(u, 0.0f);
+    ASSERT_LT(u, 1.0f);
+    su += u;
+    const double z = r.normal();
+    sn += z;
+    sn2 += z * z;
+  }
+  EXPECT_NEAR(su / n, 0.5, 0.005);
+  EXPECT_NEAR(sn / n, 0.0, 0.01);
+  EXPECT_NEAR(sn2 / n, 1.0, 0.01);
+}
+
+TEST(Rng, RandintIsInRangeAndCoversIt) {
+  Rng r(3);
+  std::vector<int> hist(7, 0);
+  for (int i = 0; i < 7000; ++i) {
+    const uint64_t k = r.randint(7);
+    ASSERT_LT(k, 7u);
+    ++hist[k];
+  }
+  for (int h : hist) EXPECT_GT(h, 800);
+  EXPECT_THROW(r.randint(0), Error);
+}
+
+TEST(Rng, CounterUniformIsAFunctionOfKeyAndIndex) {
+  EXPECT_EQ(counter_uniform(5, 100), counter_uniform(5, 100));
+  EXPECT_NE(counter_uniform(5, 100), counter_uniform(5, 101));
+  EXPECT_NE(counter_uniform(6, 100), counter_uniform(5, 100));
+  double s = 0;
+  for (int i = 0; i < 100000; ++i) s += counter_uniform(9, i);
+  EXPECT_NEAR(s / 100000, 0.5, 0.005);
+}
+
+TEST(Log, FormatDuration) {
+  EXPECT_EQ(format_duration(12.34), "12.3s");
+  EXPECT_EQ(format_duration(185), "3m05s");
+  EXPECT_EQ(format_duration(3720), "1h02m");
+  EXPECT_EQ(format_duration(NAN), "?");
+}
+
+}  // namespace m2c

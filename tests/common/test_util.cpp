@@ -1,0 +1,96 @@
+// Implementation of the shared test helpers.
+#include "common/test_util.h"
+
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <sstream>
+#include <stdexcept>
+
+namespace m2c::testing {
+
+namespace fs = std::filesystem;
+
+std::string reference_dir() {
+  const char* env = std::getenv("M2C_REFERENCE_DIR");
+  fs::path p = env ? fs::path(env) : fs::path(M2C_SOURCE_DIR) / ".." / "shared" / "reference";
+  if (!fs::is_directory(p)) {
+    throw std::runtime_error("reference folder missing: " + p.string() +
+                             " (tests need ../shared/reference beside the source tree)");
+  }
+  return fs::weakly_canonical(p).string();
+}
+
+std::string reference_file(const std::string& rel) {
+  fs::path p = fs::path(reference_dir()) / rel;
+  if (!fs::exists(p)) throw std::runtime_error("reference file missing: " + p.string());
+  return p.string();
+}
+
+std::string test_data_file(const std::string& rel) {
+  fs::path p = fs::path(M2C_SOURCE_DIR) / "tests" / "data" / rel;
+  if (!fs::exists(p)) throw std::runtime_error("test fixture missing: " + p.string());
+  return p.string();
+}
+
+std::string scratch_dir(const std::string& tag) {
+  static std::atomic<int> counter{0};
+  const char* build = std::getenv("M2C_BUILD_DIR");
+  fs::path base = build ? fs::path(build) / "test_tmp" : fs::temp_directory_path() / "m2c_test_tmp";
+  fs::path p = base / (tag + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p.string();
+}
+
+Diff compare(const std::vector<double>& a, const std::vector<double>& b) {
+  Diff d;
+  for (size_t i = 0; i < a.size() && i < b.size(); ++i) {
+    const double e = std::fabs(a[i] - b[i]);
+    const double r = e / std::max(1e-30, std::fabs(b[i]));
+    if (e > d.max_abs || (std::isnan(e) && !std::isnan(d.max_abs))) {
+      d.max_abs = e;
+      d.at = i;
+    }
+    d.max_rel = std::max(d.max_rel, r);
+  }
+  return d;
+}
+
+::testing::AssertionResult all_close(const std::vector<double>& got,
+                                     const std::vector<double>& want, double atol, double rtol,
+                                     const std::string& what) {
+  if (got.size() != want.size()) {
+    return ::testing::AssertionFailure() << what << ": size " << got.size() << " vs expected "
+                                         << want.size();
+  }
+  size_t bad = 0, first = 0;
+  double worst = 0;
+  for (size_t i = 0; i < got.size(); ++i) {
+    const double e = std::fabs(got[i] - want[i]);
+    const bool ok = e <= atol + rtol * std::fabs(want[i]);
+    if (!ok || std::isnan(got[i]) != std::isnan(want[i])) {
+      if (!bad) first = i;
+      ++bad;
+      worst = std::max(worst, e);
+    }
+  }
+  if (!bad) return ::testing::AssertionSuccess();
+  std::ostringstream os;
+  os.precision(9);
+  os << what << ": " << bad << " of " << got.size() << " elements off (atol " << atol << ", rtol "
+     << rtol << "); first at " << first << ": got " << got[first] << " want " << want[first]
+     << "; worst abs error " << worst;
+  return ::testing::AssertionFailure() << os.str();
+}
+
+::testing::AssertionResult all_close(const std::vector<float>& got, const std::vector<float>& want,
+                                     double atol, double rtol, const std::string& what) {
+  return all_close(std::vector<double>(got.begin(), got.end()),
+                   std::vector<double>(want.begin(), want.end()), atol, rtol, what);
+}
+
+}  // namespace m2c::testing

@@ -1,0 +1,34 @@
+// Shared test helpers: locating ../shared/reference (tests fail loudly when a file is missing,
+// never skip), scratch directories, and comparison helpers with per-case tolerances.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+namespace m2c::testing {
+
+// Absolute path of the reference folder: $M2C_REFERENCE_DIR if set, else
+// <source>/../shared/reference. Throws (failing the test) if it does not exist.
+std::string reference_dir();
+// reference_dir()/rel; throws std::runtime_error naming the path when the file is missing.
+std::string reference_file(const std::string& rel);
+// A fresh empty directory under the build tree's tmp, unique per call.
+std::string scratch_dir(const std::string& tag);
+// <source>/tests/data/rel (committed fixtures); throws when missing.
+std::string test_data_file(const std::string& rel);
+
+// Max |a-b| and the index where it occurs; sizes must match.
+struct Diff {
+  double max_abs = 0, max_rel = 0;
+  size_t at = 0;
+};
+Diff compare(const std::vector<double>& a, const std::vector<double>& b);
+::testing::AssertionResult all_close(const std::vector<double>& got,
+                                     const std::vector<double>& want, double atol, double rtol,
+                                     const std::string& what);
+::testing::AssertionResult all_close(const std::vector<float>& got, const std::vector<float>& want,
+                                     double atol, double rtol, const std::string& what);
+
+}  // namespace m2c::testing

@@ -1,0 +1,122 @@
+// The config system: defaults, strict types, ranges, unknown keys, extends, --set overrides.
+#include <gtest/gtest.h>
+
+#include "common/test_util.h"
+#include "m2c/io/config.h"
+#include "m2c/io/file.h"
+
+namespace m2c::io {
+
+struct InnerConfig {
+  int depth = 3;
+  std::vector<int> dilations = {1, 3, 9};
+  template <class V>
+  void fields(V& v) {
+    v(depth, "depth", "[1,64]", "residual blocks");
+    v(dilations, "dilations", "[1,inf)", "dilation per block");
+  }
+};
+
+struct TestConfig {
+  int width = 512;
+  float commit = 0.02f;
+  double lr = 3e-5;
+  bool ema = true;
+  std::string entry = "dense";
+  InnerConfig enc;
+  template <class V>
+  void fields(V& v) {
+    v(width, "width", "[1,inf)", "channels");
+    v(commit, "commit", "[0,inf)", "commitment weight");
+    v(lr, "lr", "(0,1)", "learning rate");
+    v(ema, "ema", "", "EMA codebook");
+    v(entry, "entry", "{dense,codes}", "music entry");
+    v(enc, "enc", "", "encoder");
+  }
+};
+
+static std::string error_of(const Json& j) {
+  TestConfig c;
+  try {
+    from_json(c, j);
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Config, DefaultsAndReading) {
+  TestConfig c;
+  from_json(c, Json::parse(R"({"width": 64, "commit": 1, "enc": {"dilations": [2, 4]}})"));
+  EXPECT_EQ(c.width, 64);
+  EXPECT_FLOAT_EQ(c.commit, 1.0f);
+  EXPECT_EQ(c.enc.depth, 3);
+  EXPECT_EQ(c.enc.dilations, (std::vector<int>{2, 4}));
+  EXPECT_EQ(c.entry, "dense");
+}
+
+TEST(Config, ErrorsNameTheKey) {
+  EXPECT_NE(error_of(Json::parse(R"({"comit": 1})")).find("unknown key 'comit' in config; allowed: width, commit, lr, ema, entry, enc"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"enc": {"deep": 1}})")).find("unknown key 'deep' in enc; allowed: depth, dilations"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"width": 1.5})")).find("'width' must be an integer"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"width": "64"})")).find("'width' must be an integer"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"width": 0})")).find("'width' = 0 is out of range [1,inf)"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"lr": 1})")).find("'lr' = 1 is out of range (0,1)"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"ema": 1})")).find("'ema' must be a boolean"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"entry": "dens"})")).find("\"dens\" is not one of {dense,codes}"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"enc": {"dilations": [1, 0]}})")).find("'enc.dilations[1]' = 0"), std::string::npos);
+  EXPECT_NE(error_of(Json::parse(R"({"enc": 3})")).find("'enc' must be an object"), std::string::npos);
+}
+
+TEST(Config, WriterAndReaderRoundTrip) {
+  TestConfig a;
+  a.width = 7;
+  a.enc.dilations = {5};
+  const Json j = to_json(a);
+  TestConfig b;
+  from_json(b, j);
+  EXPECT_EQ(b.width, 7);
+  EXPECT_EQ(b.enc.dilations, std::vector<int>{5});
+  EXPECT_EQ(to_json(b), j);
+  const std::string help = config_help(a);
+  EXPECT_NE(help.find("enc.depth = 3  [1,64]"), std::string::npos) << help;
+}
+
+TEST(Config, ExtendsMergesAndSetOverrides) {
+  const std::string dir = m2c::testing::scratch_dir("config");
+  atomic_write_text(dir + "/base.json", R"({"width": 64, "enc": {"depth": 2, "dilations": [1]}})");
+  atomic_write_text(dir + "/child.json", R"({"extends": "base.json", "enc": {"depth": 5}})");
+  Json j = load_config_file(dir + "/child.json");
+  apply_override(j, "commit=0.5");
+  apply_override(j, "enc.dilations=[7,8]");
+  apply_override(j, "entry=codes");  // not valid JSON: taken as a string
+  TestConfig c;
+  from_json(c, j);
+  EXPECT_EQ(c.width, 64);
+  EXPECT_EQ(c.enc.depth, 5);
+  EXPECT_EQ(c.enc.dilations, (std::vector<int>{7, 8}));
+  EXPECT_FLOAT_EQ(c.commit, 0.5f);
+  EXPECT_EQ(c.entry, "codes");
+  // A typo in --set fails in the reader.
+  apply_override(j, "enc.dpth=1");
+  EXPECT_THROW(from_json(c, j), ConfigError);
+  EXPECT_THROW(apply_override(j, "novalue"), ConfigError);
+}
+
+TEST(Config, BadJsonNamesFileLineAndColumn) {
+  const std::string dir = m2c::testing::scratch_dir("config");
+  atomic_write_text(dir + "/bad.json", "{\n  \"width\": 64,\n  \"lr\": ,\n}");
+  try {
+    load_config_file(dir + "/bad.json");
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string w = e.what();
+    EXPECT_NE(w.find("bad.json"), std::string::npos) << w;
+    EXPECT_NE(w.find("line 3"), std::string::npos) << w;
+  }
+  atomic_write_text(dir + "/loop.json", R"({"extends": "loop.json"})");
+  EXPECT_THROW(load_config_file(dir + "/loop.json"), Error);
+  EXPECT_THROW(load_config_file(dir + "/missing.json"), Error);
+}
+
+}  // namespace m2c::io
