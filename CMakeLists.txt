@@ -141,6 +141,17 @@ if(M2C_BUILD_TESTS)
     target_link_libraries(test_${layer} PRIVATE m2c_testutil GTest::gtest_main)
     gtest_discover_tests(test_${layer} DISCOVERY_TIMEOUT 60
       PROPERTIES LABELS ${layer} ENVIRONMENT "M2C_BUILD_DIR=${PROJECT_BINARY_DIR}")
+    # Slow tests (tests/<layer>/*_slowtest.cpp) get their own binary and the label "slow".
+    file(GLOB_RECURSE slow_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/${layer}/*_slowtest.cpp)
+    if(slow_srcs)
+      add_executable(test_${layer}_slow ${slow_srcs})
+      foreach(dep ${closure})
+        target_link_libraries(test_${layer}_slow PRIVATE m2c_${dep})
+      endforeach()
+      target_link_libraries(test_${layer}_slow PRIVATE m2c_testutil GTest::gtest_main)
+      gtest_discover_tests(test_${layer}_slow DISCOVERY_TIMEOUT 60
+        PROPERTIES LABELS "${layer};slow" ENVIRONMENT "M2C_BUILD_DIR=${PROJECT_BINARY_DIR}")
+    endif()
   endforeach()
   # Tests that drive the m2c executable (tests/cli/*_test.cpp) link the whole core.
   file(GLOB cli_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/cli/*_test.cpp)
