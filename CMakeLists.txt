@@ -95,7 +95,7 @@ m2c_layer(optim    DEPS nn autograd tensor io)
 m2c_layer(audio    DEPS io base LIBS PkgConfig::FFTW3F PkgConfig::FFTW3 PkgConfig::SNDFILE
                                        PkgConfig::SAMPLERATE)
 m2c_layer(motion   DEPS io base)
-m2c_layer(eval     DEPS motion io base)
+m2c_layer(eval     DEPS io base)
 m2c_layer(data     DEPS motion audio eval io base)
 m2c_layer(models   DEPS data nn optim ops autograd tensor)
 m2c_layer(train    DEPS models data optim nn)
