@@ -1,0 +1,18 @@
+// m2c_bench: speed benchmarks (DESIGN §8). Each benchmark is bench/bench_<name>.cpp defining
+// `int bench_<name>(const std::vector<std::string>& args)`, listed once in bench/m2c_bench.cpp.
+// A benchmark prints one JSON line on stdout with its measurements.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace m2c::bench {
+
+// Peak resident set size of this process in MiB (from getrusage).
+double peak_rss_mb();
+// Median of a list of timings.
+double median(std::vector<double> v);
+// Wall-clock seconds since an arbitrary epoch (steady clock).
+double now_s();
+
+}  // namespace m2c::bench

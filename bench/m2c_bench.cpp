@@ -1,0 +1,67 @@
+// m2c_bench: dispatches to the benchmarks listed here (see bench/bench.h).
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <exception>
+#include <string>
+#include <vector>
+
+#include "bench.h"
+#include "m2c/base/error.h"
+
+namespace m2c::bench {
+
+double peak_rss_mb() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+struct Bench {
+  const char* name;
+  const char* summary;
+  int (*run)(const std::vector<std::string>&);
+};
+
+// Benchmarks, one per bench/bench_<name>.cpp.
+static const std::vector<Bench>& benches() {
+  static const std::vector<Bench> kBenches = {
+  };
+  return kBenches;
+}
+
+}  // namespace m2c::bench
+
+int main(int argc, char** argv) {
+  using namespace m2c::bench;
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty() || args[0] == "--help") {
+    std::printf("usage: m2c_bench <benchmark> [options]\n\nbenchmarks:\n");
+    for (const auto& b : benches()) std::printf("  %-12s %s\n", b.name, b.summary);
+    return args.empty() ? 1 : 0;
+  }
+  for (const auto& b : benches()) {
+    if (args[0] != b.name) continue;
+    try {
+      return b.run(std::vector<std::string>(args.begin() + 1, args.end()));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "error: %s\n", e.what());
+      return 1;
+    }
+  }
+  std::fprintf(stderr, "error: unknown benchmark '%s'\n", args[0].c_str());
+  return 1;
+}
