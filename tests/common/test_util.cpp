@@ -1,12 +1,14 @@
 // Implementation of the shared test helpers.
 #include "common/test_util.h"
 
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 #include <stdexcept>
 
@@ -44,6 +46,38 @@ std::string scratch_dir(const std::string& tag) {
   fs::remove_all(p);
   fs::create_directories(p);
   return p.string();
+}
+
+static std::string shell_quote(const std::string& a) {
+  std::string q = "'";
+  for (char c : a) {
+    if (c == '\'') q += "'\\''";
+    else q += c;
+  }
+  return q + "'";
+}
+
+CliResult run_m2c(const std::vector<std::string>& args) {
+  const char* bin = std::getenv("M2C_BIN");
+  if (!bin) throw std::runtime_error("M2C_BIN is not set (run through ctest)");
+  const std::string dir = scratch_dir("cli");
+  std::string cmd = shell_quote(bin);
+  for (const auto& a : args) {
+    cmd += ' ';
+    cmd += shell_quote(a);
+  }
+  cmd += " </dev/null >" + dir + "/out 2>" + dir + "/err";
+  const int status = std::system(cmd.c_str());
+  CliResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  auto slurp = [](const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  };
+  r.out = slurp(dir + "/out");
+  r.err = slurp(dir + "/err");
+  fs::remove_all(dir);
+  return r;
 }
 
 Diff compare(const std::vector<double>& a, const std::vector<double>& b) {

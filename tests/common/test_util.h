@@ -19,6 +19,14 @@ std::string scratch_dir(const std::string& tag);
 // <source>/tests/data/rel (committed fixtures); throws when missing.
 std::string test_data_file(const std::string& rel);
 
+// Runs build/m2c (path from $M2C_BIN, set by CMake for test_cli) with `args` (each argument is
+// shell-quoted), no stdin; captures the exit code, stdout and stderr.
+struct CliResult {
+  int exit_code = -1;
+  std::string out, err;
+};
+CliResult run_m2c(const std::vector<std::string>& args);
+
 // Max |a-b| and the index where it occurs; sizes must match.
 struct Diff {
   double max_abs = 0, max_rel = 0;
