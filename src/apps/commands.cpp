@@ -11,10 +11,22 @@ namespace m2c::apps {
 
 // Each subcommand's entry point, defined in its cmd_<name>.cpp.
 int cmd_info(const std::vector<std::string>& args);
+int cmd_features(const std::vector<std::string>& args);
+int cmd_evaluate(const std::vector<std::string>& args);
+int cmd_synth(const std::vector<std::string>& args);
+int cmd_prepare(const std::vector<std::string>& args);
+int cmd_train(const std::vector<std::string>& args);
+int cmd_generate(const std::vector<std::string>& args);
 
 const std::vector<Command>& commands() {
   static const std::vector<Command> kCommands = {
       {"info", "print the build configuration (threads, SIMD, library versions)", cmd_info},
+      {"features", "Bailando 438-d music feature (.npy) of an audio file, librosa 0.8.1 parity", cmd_features},
+      {"evaluate", "Bailando metrics (FID_k/g, Div_k/g, BAS) of pred vs GT", cmd_evaluate},
+      {"synth", "write the synthetic demo corpus in AIST++ layout", cmd_synth},
+      {"prepare", "AIST++ or Bailando JSON to the cache (joints + music features)", cmd_prepare},
+      {"train", "train a pose_vqvae, m2c or smgpt model from a run config", cmd_train},
+      {"generate", "a dance (T, 24, 3) for a song from a trained smgpt run", cmd_generate},
   };
   return kCommands;
 }

@@ -151,10 +151,13 @@ std::vector<uint8_t> serialize_npy(const NdArray& a) {
   h.append((64 - total % 64) % 64, ' ');
   h += '\n';
   M2C_CHECK(h.size() < 65536, "npy header too long");
-  std::vector<uint8_t> out = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, uint8_t(h.size() & 0xff),
-                              uint8_t(h.size() >> 8)};
-  out.insert(out.end(), h.begin(), h.end());
-  out.insert(out.end(), a.bytes.begin(), a.bytes.end());
+  // Sized once and filled with memcpy (GCC 12 warns falsely on vector::insert growth here).
+  std::vector<uint8_t> out(10 + h.size() + a.bytes.size());
+  const uint8_t pre[10] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, uint8_t(h.size() & 0xff),
+                           uint8_t(h.size() >> 8)};
+  std::memcpy(out.data(), pre, 10);
+  std::memcpy(out.data() + 10, h.data(), h.size());
+  if (!a.bytes.empty()) std::memcpy(out.data() + 10 + h.size(), a.bytes.data(), a.bytes.size());
   return out;
 }
 

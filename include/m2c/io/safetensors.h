@@ -49,13 +49,15 @@ void write_safetensors(const std::string& path, const Safetensors& st);
 // Strict name check for loads. `want` maps each expected name to its expected shape. Throws one
 // m2c::Error line naming `file` and listing every missing, unexpected and mis-shaped name (with
 // both shapes), e.g. "'ck.safetensors': 1 missing: [a.weight]; 1 unexpected: [b]; 1 mis-shaped:
-// [c.bias file (3,) model (4,)]". Names in `got` starting with one of `ignore_prefixes` are never
-// "unexpected". allow_missing lets a partial (strict=False) load through while still checking
-// shapes of the names present.
+// [c.bias file (3,) model (4,)]". Names in `got` starting with one of `ignore_prefixes` or ending
+// with one of `ignore_suffixes` (e.g. Bailando's ".attn.mask" buffers) are never "unexpected".
+// allow_missing lets a partial (strict=False) load through while still checking shapes of the
+// names present.
 struct NameCheckOptions {
   std::vector<std::string> ignore_prefixes;
   bool allow_missing = false;
   bool allow_unexpected = false;
+  std::vector<std::string> ignore_suffixes;
 };
 void check_tensor_names(const std::map<std::string, NdArray>& got,
                         const std::map<std::string, std::vector<int64_t>>& want,

@@ -1,0 +1,212 @@
+// m2c_bench train-step (DESIGN §8, fixed contract): S timed training steps (zero_grad, forward,
+// backward, Adam) of a model after a warm-up, with the shapes of ../shared/bench/torch_*.py for
+// that size, printed as one JSON line. --compare-torch runs the matching PyTorch script in the
+// same invocation ("tuned" environment of ../shared/bench/README.md) and adds its median, its
+// peak RSS and the ratios (torch / ours: > 1 means m2c is faster / smaller).
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "bench.h"
+#include "m2c/apps/args.h"
+#include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
+#include "m2c/models/registry.h"
+#include "m2c/optim/optim.h"
+
+namespace m2c::bench {
+
+using tensor::IndexTensor;
+using tensor::Shape;
+using tensor::Tensor;
+
+namespace {
+
+struct Setup {
+  models::ModelConfig cfg;
+  int batch = 0;
+  int frames = 0;
+  optim::AdamConfig adam;
+  std::string torch_args;  // arguments of the PyTorch script
+  std::string torch_script;
+};
+
+Setup make_setup(const std::string& model, const std::string& size) {
+  Setup s;
+  s.adam.beta1 = 0.5;
+  s.adam.beta2 = 0.999;
+  const int si = size == "tiny" ? 0 : size == "small" ? 1 : 2;
+  if (model == "gpt") {
+    s.cfg.type = "smgpt";
+    auto& g = s.cfg.smgpt;
+    const int layers[3] = {2, 4, 6}, heads[3] = {4, 8, 12}, width[3] = {128, 256, 768}, batch[3] = {16, 32, 32};
+    g.n_layer_base = g.n_layer_head = layers[si];
+    g.n_head = heads[si];
+    g.n_embd = width[si];
+    s.batch = batch[si];
+    s.frames = g.block_size;
+    s.adam.kind = "adamw";
+    s.adam.lr = 3e-4;
+    s.torch_script = "torch_gpt_step.py";
+    s.torch_args = "--config " + size;
+  } else if (model == "pose_vqvae") {
+    s.cfg.type = "pose_vqvae";
+    const int width[3] = {64, 128, 512}, batch[3] = {8, 32, 32};
+    s.cfg.pose_vqvae.width = s.cfg.pose_vqvae.emb_width = width[si];
+    s.batch = batch[si];
+    s.frames = 240;
+    s.adam.lr = 3e-5;
+    s.torch_script = "torch_vqvae_step.py";
+    s.torch_args = "--model sep --size " + size;
+  } else {
+    M2C_CHECK(model == "m2c", "train-step: --model must be gpt, pose_vqvae or m2c, got '", model, "'");
+    s.cfg.type = "m2c";
+    const int width[3] = {64, 256, 512};
+    s.cfg.m2c.width = width[si];
+    s.batch = 32;
+    s.frames = 30;
+    s.adam.lr = 3e-4;
+    s.torch_script = "torch_vqvae_step.py";
+    s.torch_args = "--model m2c --size " + size;
+  }
+  return s;
+}
+
+// Runs the PyTorch script; returns its JSON line (null on failure).
+nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_override) {
+  const std::string dir = std::string(M2C_SOURCE_DIR) + "/../shared/bench/";
+  std::ostringstream cmd;
+  cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=" << threads
+      << " OPENBLAS_NUM_THREADS=" << threads << (threads == 2 ? " OMP_WAIT_POLICY=PASSIVE" : "");
+  const char* tc = "/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4";
+  if (FILE* f = std::fopen(tc, "rb")) {
+    std::fclose(f);
+    cmd << " LD_PRELOAD=" << tc;
+  }
+  cmd << " /usr/bin/python3 " << dir << s.torch_script << " " << s.torch_args << " --threads " << threads
+      << " --steps " << steps;
+  if (batch_override > 0 && s.torch_script == "torch_gpt_step.py") cmd << " --batch " << batch_override;
+  cmd << " 2>/dev/null";
+  FILE* p = popen(cmd.str().c_str(), "r");
+  if (!p) return nullptr;
+  std::string out;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, p)) out += buf;
+  if (pclose(p) != 0) return nullptr;
+  const size_t at = out.rfind('{');
+  if (at == std::string::npos) return nullptr;
+  try {
+    return nlohmann::json::parse(out.substr(at));
+  } catch (const std::exception&) {
+    return nullptr;
+  }
+}
+
+}  // namespace
+
+int bench_train_step(const std::vector<std::string>& argv) {
+  apps::Args a("train-step", "time training steps of a model (forward, backward, Adam)");
+  a.option("model", "gpt|pose_vqvae|m2c", "model", true)
+      .option("size", "tiny|small|full", "shape preset of ../shared/bench/README.md", true)
+      .option("batch", "B", "batch (default: the preset's)", false, "0")
+      .option("threads", "N", "threads", false, "2")
+      .option("steps", "S", "timed steps", false, "10")
+      .option("warmup", "W", "untimed warm-up steps", false, "2")
+      .option("seed", "N", "init and data seed", false, "0")
+      .flag("compare-torch", "also run the PyTorch script (tuned environment) and print the ratios");
+  if (!a.parse(argv)) {
+    std::printf("%s", a.usage().c_str());
+    return 0;
+  }
+  const std::string model = a.get("model"), size = a.get("size");
+  M2C_CHECK(size == "tiny" || size == "small" || size == "full", "train-step: --size must be tiny, small or full");
+  Setup s = make_setup(model, size);
+  if (a.get_int("batch") > 0) s.batch = a.get_int("batch");
+  const int threads = a.get_int("threads"), steps = a.get_int("steps"), warmup = a.get_int("warmup");
+  M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0, "train-step: bad --threads/--steps/--warmup");
+  // The same "tuned" OpenMP setting as the PyTorch run: passive waiting (spinning workers are
+  // very slow on a shared, oversubscribed machine). libgomp reads it at start-up, so re-exec.
+  if (!std::getenv("OMP_WAIT_POLICY")) {
+    setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
+    std::vector<std::string> all = {"m2c_bench", "train-step"};
+    all.insert(all.end(), argv.begin(), argv.end());
+    std::vector<char*> cargs;
+    for (auto& s2 : all) cargs.push_back(s2.data());
+    cargs.push_back(nullptr);
+    execv("/proc/self/exe", cargs.data());  // returns only on failure: then run as we are
+  }
+  set_num_threads(threads);
+
+  Rng rng(static_cast<uint64_t>(a.get_int("seed")));
+  models::Model m = models::create_model(s.cfg, rng);
+  m.train();
+  const nn::ParamList ps = m.params();
+  optim::Adam opt(nn::trainable(ps), s.adam);
+  const int B = s.batch, T = s.frames;
+  // fixed random batch
+  Tensor x;
+  models::GptBatch gb;
+  if (model == "gpt") {
+    const auto& g = s.cfg.smgpt;
+    auto codes = [&](int v) {
+      std::vector<int64_t> c(B * T);
+      for (auto& e : c) e = static_cast<int64_t>(rng.randint(v));
+      return IndexTensor(Shape{B, T}, c);
+    };
+    gb.x_up = codes(g.vocab_up);
+    gb.x_down = codes(g.vocab_down);
+    gb.y_up = codes(g.vocab_up);
+    gb.y_down = codes(g.vocab_down);
+    gb.music = Tensor::randn(Shape{B, T, g.n_music}, rng);
+  } else {
+    x = Tensor::randn(Shape{B, T, model == "m2c" ? 438 : 72}, rng);
+  }
+  auto one_step = [&]() {
+    opt.zero_grad();
+    models::Losses l;
+    if (model == "gpt") l = m.smgpt->forward(gb, rng).losses;
+    else if (model == "m2c") l = m.m2c->forward(x).losses;
+    else l = m.pose_vqvae->forward(models::PoseBatch{x}, rng).losses;
+    l.total.backward();
+    opt.step();
+  };
+  for (int i = 0; i < warmup; ++i) one_step();
+  std::vector<double> times;
+  for (int i = 0; i < steps; ++i) {
+    const double t0 = now_s();
+    one_step();
+    times.push_back(now_s() - t0);
+  }
+  nlohmann::json r;
+  r["model"] = model;
+  r["size"] = size;
+  r["batch"] = B;
+  r["threads"] = threads;
+  r["ms_per_step_median"] = 1e3 * median(times);
+  r["peak_rss_mb"] = peak_rss_mb();
+  r["params"] = nn::param_count(ps);
+  r["steps"] = steps;
+  r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "";
+  if (a.get_flag("compare-torch")) {
+    const nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"));
+    if (t.is_null() || !t.contains("ms_median")) {
+      r["torch"] = "unavailable (python3-torch missing or the script failed)";
+    } else {
+      r["torch_ms_per_step_median"] = t["ms_median"];
+      r["torch_peak_rss_mb"] = t["maxrss_mib"];
+      r["torch_params"] = t["params"];
+      r["speed_ratio_torch_over_m2c"] = t["ms_median"].get<double>() / r["ms_per_step_median"].get<double>();
+      r["rss_ratio_torch_over_m2c"] = t["maxrss_mib"].get<double>() / r["peak_rss_mb"].get<double>();
+    }
+  }
+  std::printf("%s\n", r.dump().c_str());
+  return 0;
+}
+
+}  // namespace m2c::bench

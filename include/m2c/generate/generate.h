@@ -1,0 +1,70 @@
+// `m2c generate`: music -> (M2C codes) -> autoregressive pose codes over the whole song ->
+// the pose VQ-VAE decoder -> joints (REFERENCE.md §3.4-§3.5).
+//
+//   music: the raw 7.5 fps feature (T7, 438) of the whole song, padded with 1 copy of its last
+//     frame (Bailando's test loading); cond = padded[1:] (length T7); for the codes entry the
+//     frozen M2C encodes the padded song and the codes are shifted the same way; the dense entry
+//     applies the run's new-norm statistics if it was trained with them.
+//   seeds: the first up/down code; GT first codes (gt_seed) when generating for a test sequence,
+//     else fixed 423 / 12 (Bailando's in-the-wild demo) or random.
+//   loop: k = 0 .. T7-1, context = the last block_size - 1 = 28 tokens of each stream with the
+//     cond frames at the same time indices; logits at the last position; greedy argmax by default
+//     (temperature > 0: multinomial); with residual sampling z is drawn from the prior each step.
+//   decode: T7 + 1 tokens per stream, decoded in one pass; stage 2 channels 0-2 are the root
+//     velocity, integrated from 0 (§1.4). -> (8 (T7 + 1), 24, 3) float32 joints at 60 fps.
+// Everything random goes through Rng(seed): same seed -> same dance.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "m2c/models/registry.h"
+#include "m2c/train/run.h"
+
+namespace m2c::generate {
+
+struct GenerateOptions {
+  uint64_t seed = 0;
+  float temperature = 0.f;            // 0: greedy argmax (Bailando)
+  std::string seed_mode = "fixed";    // fixed | random | given
+  int64_t seed_up = 423, seed_down = 12;  // fixed (Bailando's demo) or given codes
+};
+
+struct Dance {
+  std::vector<float> joints;  // (frames, 24, 3)
+  int64_t frames = 0;
+  std::vector<int64_t> up, down;  // the generated codes, T7 + 1 each (seed first)
+};
+
+class Generator {
+ public:
+  // Loads the smgpt run (config.json + checkpoint), its frozen pose VQ-VAE and M2C runs.
+  explicit Generator(const std::string& run_dir);
+
+  // music: (T7, n_feat) raw features at 7.5 fps, T7 >= the run's music window (30 frames).
+  Dance generate(const std::vector<float>& music, int64_t T7, const GenerateOptions& o) const;
+  // The first up/down codes of a GT dance (T, 24, 3) joints: encoded like the GT in Bailando's
+  // evaluation (velocity root zeroed, padded with its last frame to a multiple of the hop).
+  std::pair<int64_t, int64_t> gt_seed(const std::vector<float>& joints, int64_t T) const;
+
+  const train::RunConfig& config() const { return cfg_; }
+  const std::string& preset() const { return cfg_.gpt_data.preset; }
+  int64_t n_feat() const { return n_feat_; }
+
+ private:
+  train::RunConfig cfg_, pose_cfg_;
+  models::Model gpt_, pose_, m2c_;
+  bool codes_ = false;
+  int64_t n_feat_ = 438;
+  std::vector<float> norm_mean_, norm_std_;  // dense + new_norm
+};
+
+// Music features of an audio file with the run's preset (bailando7.5): (T7, 438).
+std::vector<float> music_features_from_audio(const std::string& path, const std::string& preset,
+                                             int64_t* frames);
+// A (T, n_feat) .npy feature file (float32/64), checked.
+std::vector<float> music_features_from_npy(const std::string& path, int64_t n_feat, int64_t* frames);
+
+}  // namespace m2c::generate

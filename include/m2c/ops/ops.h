@@ -1,0 +1,160 @@
+// The differentiable ops of m2c (STYLE C2, C5). Each op family lives in one file under src/ops/
+// with its forward kernel, backward kernel and this Var wrapper side by side. All ops take and
+// return autograd::Var; under NoGradGuard (or with no input requiring grad) they only compute.
+//
+// Conventions: float32, contiguous row-major; axes may be negative; shape mismatches throw
+// m2c::Error naming the op and both shapes. Broadcasting follows numpy (align trailing dims,
+// size-1 dims stretch); the backward of a broadcast input reduce-sums the gradient to its shape.
+// Integer inputs (indices, targets, codes) are tensor::IndexTensor.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "m2c/autograd/var.h"
+
+namespace m2c::ops {
+
+using autograd::Var;
+using tensor::IndexTensor;
+using tensor::Shape;
+using tensor::Tensor;
+
+// ---- element-wise binary, broadcasting (binary.cpp) ----
+Var add(const Var& a, const Var& b);
+Var sub(const Var& a, const Var& b);
+Var mul(const Var& a, const Var& b);
+Var div(const Var& a, const Var& b);
+// ---- scalar forms and unary (unary.cpp) ----
+Var neg(const Var& a);
+Var add_scalar(const Var& a, float s);   // a + s
+Var mul_scalar(const Var& a, float s);   // a * s
+Var rsub_scalar(float s, const Var& a);  // s - a
+Var rdiv_scalar(float s, const Var& a);  // s / a
+Var exp(const Var& a);
+Var log(const Var& a);
+Var tanh(const Var& a);
+Var sigmoid(const Var& a);
+Var relu(const Var& a);
+Var gelu(const Var& a);  // exact: 0.5 x (1 + erf(x / sqrt 2)) (PyTorch's default)
+Var sqrt(const Var& a);
+Var square(const Var& a);
+Var abs(const Var& a);
+
+inline Var operator+(const Var& a, const Var& b) { return add(a, b); }
+inline Var operator-(const Var& a, const Var& b) { return sub(a, b); }
+inline Var operator*(const Var& a, const Var& b) { return mul(a, b); }
+inline Var operator/(const Var& a, const Var& b) { return div(a, b); }
+inline Var operator-(const Var& a) { return neg(a); }
+inline Var operator+(const Var& a, float s) { return add_scalar(a, s); }
+inline Var operator+(float s, const Var& a) { return add_scalar(a, s); }
+inline Var operator-(const Var& a, float s) { return add_scalar(a, -s); }
+inline Var operator-(float s, const Var& a) { return rsub_scalar(s, a); }
+inline Var operator*(const Var& a, float s) { return mul_scalar(a, s); }
+inline Var operator*(float s, const Var& a) { return mul_scalar(a, s); }
+inline Var operator/(const Var& a, float s) { return mul_scalar(a, 1.f / s); }
+inline Var operator/(float s, const Var& a) { return rdiv_scalar(s, a); }
+
+// ---- matmul (matmul.cpp) ----
+// a (M,K) @ b (K,N) -> (M,N). Batched: a (B...,M,K) @ b (B...,K,N) -> (B...,M,N) with equal
+// batch dims, or b 2-D (K,N) shared by every batch row of a (then a is flattened to (B*M,K)).
+Var matmul(const Var& a, const Var& b);
+// x (..., in) @ W^T + b: W (out, in) in PyTorch's layout, b (out) or undefined -> (..., out).
+Var linear(const Var& x, const Var& w, const Var& b);
+
+// ---- reductions (reduce.cpp) ----
+Var sum(const Var& a);   // total, 0-d
+Var mean(const Var& a);  // total, 0-d
+Var sum(const Var& a, int axis, bool keepdim = false);
+Var mean(const Var& a, int axis, bool keepdim = false);
+// Max along an axis; the gradient goes to the first maximal element.
+Var max(const Var& a, int axis, bool keepdim = false);
+Var max(const Var& a);  // total, 0-d
+// Indices of the max along the last axis (first on ties), shape without that axis.
+IndexTensor argmax_last(const Tensor& a);
+
+// ---- softmax family and losses (softmax.cpp, loss.cpp) ----
+Var softmax(const Var& a);      // along the last axis
+Var log_softmax(const Var& a);  // along the last axis
+// logits (N, C) [or (..., C), flattened], target (N) [or (...)] int64 in [0, C) or ignore_index.
+// Mean of -log_softmax(logits)[target] over non-ignored rows (0 if all rows are ignored).
+Var cross_entropy(const Var& logits, const IndexTensor& target, int64_t ignore_index = -100);
+Var l1_loss(const Var& a, const Var& b);   // mean |a - b|, same shapes
+Var mse_loss(const Var& a, const Var& b);  // mean (a - b)^2, same shapes
+
+// ---- normalisation (layer_norm.cpp) ----
+// Over the last axis: (x - mean) / sqrt(var + eps) * w + b, biased variance (PyTorch).
+// w, b: (C) or undefined (no affine).
+Var layer_norm(const Var& x, const Var& w, const Var& b, float eps = 1e-5f);
+
+// ---- gather (embedding.cpp) ----
+// weight (V, C), idx (...) in [0, V) -> (..., C); backward scatter-adds into weight rows.
+Var embedding(const Var& weight, const IndexTensor& idx);
+
+// ---- shape ops (shape.cpp) ----
+Var reshape(const Var& a, const Shape& shape);  // view; one dim may be -1
+Var concat(const std::vector<Var>& xs, int axis);
+Var slice(const Var& a, int axis, int64_t begin, int64_t end);  // [begin, end), copy
+Var permute(const Var& a, const std::vector<int>& perm);        // copy
+Var transpose(const Var& a, int d0, int d1);                    // copy
+// Constant padding along one axis (zero pad along time by default).
+Var pad(const Var& a, int axis, int64_t before, int64_t after, float value = 0.f);
+
+// ---- convolutions (conv.cpp), NCT layout, PyTorch semantics ----
+struct Conv1dParams {
+  int stride = 1;
+  int padding = 0;
+  int dilation = 1;
+};
+// x (N, Cin, T), w (Cout, Cin, K), b (Cout) or undefined ->
+// (N, Cout, (T + 2 pad - dil (K - 1) - 1) / stride + 1).
+Var conv1d(const Var& x, const Var& w, const Var& b, Conv1dParams p = {});
+struct ConvTranspose1dParams {
+  int stride = 1;
+  int padding = 0;
+  int output_padding = 0;
+  int dilation = 1;
+};
+// x (N, Cin, T), w (Cin, Cout, K), b (Cout) or undefined ->
+// (N, Cout, (T - 1) stride - 2 pad + dil (K - 1) + output_padding + 1).
+Var conv_transpose1d(const Var& x, const Var& w, const Var& b, ConvTranspose1dParams p = {});
+
+// ---- dropout (dropout.cpp) ----
+// Inverted dropout: keep with prob 1-p and scale by 1/(1-p). Element i is dropped iff
+// counter_uniform(key, i) < p, so masks do not depend on the thread count. training false or
+// p == 0 returns a (no-copy) identity.
+Var dropout(const Var& a, float p, uint64_t key, bool training = true);
+// Draws key = rng.next_u64() (one draw per call, whether or not training).
+Var dropout(const Var& a, float p, Rng& rng, bool training = true);
+
+// ---- attention (attention.cpp) ----
+// Multi-head scaled-dot-product attention. q (B, Tq, C), k, v (B, Tk, C); head h uses channels
+// [h D, (h+1) D), D = C / n_head. scores = q k^T / sqrt(D) + mask; w = softmax(scores);
+// [dropout(w) if dropout_p > 0]; y = w v -> (B, Tq, C).
+// mask: undefined, (Tq, Tk) or (B, Tq, Tk) additive float (0 keeps, -inf drops). A row whose
+// entries are all -inf gets zero weights (output 0) instead of NaN.
+struct AttentionParams {
+  int n_head = 1;
+  float dropout_p = 0.f;  // dropout on the attention weights
+  uint64_t dropout_key = 0;
+};
+Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, AttentionParams p);
+// Additive mask from a boolean one: allowed[i * Tk + j] != 0 keeps (0), else -inf. -> (Tq, Tk).
+Tensor mask_from_bool(const std::vector<uint8_t>& allowed, int64_t tq, int64_t tk);
+// The GPT mask: `streams` x `streams` tiles of a causal t x t mask; token i sees token j iff
+// (j mod t) <= (i mod t). -> (streams t, streams t) additive.
+Tensor block_causal_mask(int64_t t, int64_t streams = 3);
+
+// ---- vector quantisation (vq.cpp) ----
+// z_e (..., D), codebook (K, D). codes = argmin_k ||z||^2 - 2 z.k + ||k||^2 (ties -> lowest k),
+// z_q = codebook[codes] with the straight-through gradient z_e + sg(z_q - z_e): dz_e = dz_q.
+// No gradient flows to the codebook (use embedding(codebook_var, codes) for a codebook loss).
+struct VqResult {
+  IndexTensor codes;  // (...)
+  Var z_q;            // (..., D)
+};
+VqResult vector_quantize(const Var& z_e, const Tensor& codebook);
+// The nearest-code search alone: z (N, D), codebook (K, D) -> codes (N).
+IndexTensor nearest_codes(const Tensor& z, const Tensor& codebook);
+
+}  // namespace m2c::ops

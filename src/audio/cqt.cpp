@@ -1,0 +1,414 @@
+// resampy 0.2.2 resampling, librosa 0.8.1 CQT and chroma_cqt (see cqt.h).
+#include "numpy_rounding.h"  // first: no FMA contraction (numpy rounding)
+
+#include "m2c/audio/cqt.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+
+#include "m2c/audio/fft.h"
+#include "m2c/audio/spectral.h"
+#include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
+
+namespace m2c::audio {
+
+namespace {
+constexpr double kPi = 3.141592653589793;
+constexpr double kHannBandwidth = 1.50018310546875;  // librosa WINDOW_BANDWIDTHS['hann']
+constexpr double kBwFastest = 0.85;                   // librosa audio.BW_FASTEST
+constexpr int kResampyZeros = 16, kResampyTable = 512;
+constexpr double kResampyRolloff = 0.85, kResampyBeta = 8.555504641634386;
+}  // namespace
+
+const std::vector<double>& resampy_kaiser_fast() {
+  static const std::vector<double> table = [] {
+    const int n = kResampyTable * kResampyZeros;  // 8192
+    std::vector<double> h(static_cast<size_t>(n + 1));
+    const std::vector<double> x = linspace(0.0, kResampyZeros, n + 1);
+    const double i0b = std::cyl_bessel_i(0.0, kResampyBeta);
+    for (int j = 0; j <= n; ++j) {
+      // np.sinc(v) = sin(pi v) / (pi v), v = rolloff * x.
+      const double v = kResampyRolloff * x[j];
+      const double pv = kPi * (v == 0.0 ? 1.0e-20 : v);
+      const double sinc = std::sin(pv) / pv;
+      // scipy kaiser(2n+1, beta)[n+j] = I0(beta sqrt(1 - ((m - alpha)/alpha)^2)) / I0(beta).
+      const double r = static_cast<double>(j) / n;
+      const double w = std::cyl_bessel_i(0.0, kResampyBeta * std::sqrt(1.0 - r * r)) / i0b;
+      h[j] = w * (kResampyRolloff * sinc);
+    }
+    return h;
+  }();
+  return table;
+}
+
+// x: (n,) -> (floor(n * ratio),), resampy.interpn's resample_f with float32 accumulation.
+std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, double sr_new) {
+  M2C_CHECK(sr_orig > 0 && sr_new > 0, "resampy_resample: rates must be > 0");
+  const double ratio = sr_new / sr_orig;
+  const int64_t n_orig = static_cast<int64_t>(x.size());
+  const int64_t n_out = static_cast<int64_t>(static_cast<double>(n_orig) * ratio);
+  M2C_CHECK(n_out >= 1, "resampy_resample: ", n_orig, " samples give no output at ratio ", ratio);
+  std::vector<double> win = resampy_kaiser_fast();
+  if (ratio < 1) for (double& w : win) w *= ratio;
+  const int64_t nwin = static_cast<int64_t>(win.size());
+  std::vector<double> dwin(win.size(), 0.0);
+  for (int64_t i = 0; i + 1 < nwin; ++i) dwin[i] = win[i + 1] - win[i];
+  const double scale = std::min(1.0, ratio);
+  const double time_increment = 1.0 / ratio;
+  const int64_t index_step = static_cast<int64_t>(scale * kResampyTable);
+  // resampy's time register (a running sum; exactly 2t when halving).
+  const bool halving = ratio == 0.5;
+  std::vector<double> treg;
+  if (!halving) {
+    treg.resize(static_cast<size_t>(n_out));
+    double time_register = 0.0;
+    for (int64_t t = 0; t < n_out; ++t) {
+      treg[t] = time_register;
+      time_register += time_increment;
+    }
+  }
+  std::vector<float> y(static_cast<size_t>(n_out), 0.0f);
+  // Exact 2:1 halving (the CQT's case): every output has eta = 0, left taps win[256 i] on x[2t - i],
+  // right taps win[256 + 256 k] on x[2t + 1 + k]. Interior outputs (all 32 + 31 taps present) run
+  // 32 at a time on the even/odd halves of x with the same per-tap float32 rounding order.
+  int64_t fast_lo = n_out, fast_hi = n_out;
+  std::vector<float> xe, xo;
+  if (ratio == 0.5 && index_step == 256 && nwin == 8193) {
+    fast_lo = 16;                                   // n + 1 >= 32
+    fast_hi = std::max<int64_t>(fast_lo, (n_orig - 32) / 2 + 1);  // n_orig - 2t - 1 >= 31
+    fast_hi = std::min(fast_hi, n_out);
+    xe.resize(static_cast<size_t>((n_orig + 1) / 2 + 1), 0.0f);
+    xo.resize(static_cast<size_t>(n_orig / 2 + 1), 0.0f);
+    for (int64_t i = 0; i < n_orig; ++i) (i % 2 ? xo[i / 2] : xe[i / 2]) = x[i];
+    double wl[32], wr[31];
+    for (int i = 0; i < 32; ++i) wl[i] = win[256 * i];
+    for (int k = 0; k < 31; ++k) wr[k] = win[256 + 256 * k];
+    constexpr int kB = 32;  // outputs per block: independent float32 chains hide the latency
+    const int64_t nblocks = (fast_hi - fast_lo) / kB;
+    M2C_PARALLEL_FOR
+    for (int64_t b = 0; b < nblocks; ++b) {
+      const int64_t t0 = fast_lo + kB * b;
+      float acc[kB] = {};
+      for (int i = 0; i < 32; ++i) {
+        // x[2t - i]: even i -> xe[t - i/2], odd i -> xo[t - (i+1)/2]
+        const float* src = (i % 2 == 0) ? xe.data() + (t0 - i / 2) : xo.data() + (t0 - (i + 1) / 2);
+        for (int l = 0; l < kB; ++l)
+          acc[l] = static_cast<float>(static_cast<double>(acc[l]) + wl[i] * static_cast<double>(src[l]));
+      }
+      for (int k = 0; k < 31; ++k) {
+        // x[2t + 1 + k]: even k -> xo[t + k/2], odd k -> xe[t + (k+1)/2]
+        const float* src = (k % 2 == 0) ? xo.data() + (t0 + k / 2) : xe.data() + (t0 + (k + 1) / 2);
+        for (int l = 0; l < kB; ++l)
+          acc[l] = static_cast<float>(static_cast<double>(acc[l]) + wr[k] * static_cast<double>(src[l]));
+      }
+      for (int l = 0; l < kB; ++l) y[t0 + l] = acc[l];
+    }
+    fast_hi = fast_lo + kB * nblocks;
+  }
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < n_out; ++t) {
+    if (t >= fast_lo && t < fast_hi) continue;
+    const double tr = halving ? 2.0 * static_cast<double>(t) : treg[t];
+    const int64_t n = static_cast<int64_t>(tr);
+    double frac = scale * (tr - static_cast<double>(n));
+    double index_frac = frac * kResampyTable;
+    int64_t offset = static_cast<int64_t>(index_frac);
+    double eta = index_frac - static_cast<double>(offset);
+    float acc = 0.0f;
+    const int64_t i_max = std::min(n + 1, (nwin - offset) / index_step);
+    for (int64_t i = 0; i < i_max; ++i) {
+      const int64_t k = offset + i * index_step;
+      const double weight = win[k] + eta * dwin[k];
+      acc = static_cast<float>(static_cast<double>(acc) + weight * static_cast<double>(x[n - i]));
+    }
+    frac = scale - frac;
+    index_frac = frac * kResampyTable;
+    offset = static_cast<int64_t>(index_frac);
+    eta = index_frac - static_cast<double>(offset);
+    const int64_t k_max = std::min(n_orig - n - 1, (nwin - offset) / index_step);
+    for (int64_t k = 0; k < k_max; ++k) {
+      const int64_t j = offset + k * index_step;
+      const double weight = win[j] + eta * dwin[j];
+      acc = static_cast<float>(static_cast<double>(acc) + weight * static_cast<double>(x[n + k + 1]));
+    }
+    y[t] = acc;
+  }
+  return y;
+}
+
+std::vector<float> librosa_resample(std::span<const float> x, double sr_orig, double sr_new, bool scale) {
+  if (sr_orig == sr_new) return std::vector<float>(x.begin(), x.end());
+  const double ratio = sr_new / sr_orig;
+  const int64_t n_samples = static_cast<int64_t>(std::ceil(static_cast<double>(x.size()) * ratio));
+  std::vector<float> y = resampy_resample(x, sr_orig, sr_new);
+  y.resize(static_cast<size_t>(n_samples), 0.0f);  // util.fix_length
+  if (scale) {
+    const float s = static_cast<float>(std::sqrt(ratio));  // float32 /= python float
+    for (float& v : y) v /= s;
+  }
+  return y;
+}
+
+namespace {
+
+int num_two_factors(int x) {
+  if (x <= 0) return 0;
+  int n = 0;
+  while (x % 2 == 0) {
+    ++n;
+    x /= 2;
+  }
+  return n;
+}
+
+// One octave's sparse FFT basis (rows = filters, CSR over the n_fft/2+1 bins), complex64.
+struct SparseBasis {
+  int n_fft = 0, rows = 0;
+  std::vector<int> ptr, col;
+  std::vector<ComplexF> val;
+};
+
+// librosa __cqt_filter_fft: filters.constant_q (L1 norm, complex64, centre-padded to a power of
+// two), times length/n_fft, FFT, keep the non-negative bins, sparsify_rows.
+SparseBasis cqt_filter_fft(double sr, double fmin, int n_filters, int bpo, double filter_scale,
+                           double sparsity) {
+  const double alpha = std::pow(2.0, 1.0 / bpo) - 1.0;
+  const double q = filter_scale / alpha;
+  std::vector<double> freqs(static_cast<size_t>(n_filters)), lengths(static_cast<size_t>(n_filters));
+  for (int b = 0; b < n_filters; ++b) {
+    freqs[b] = fmin * std::pow(2.0, static_cast<double>(b) / bpo);
+    lengths[b] = q * sr / freqs[b];
+  }
+  M2C_CHECK(freqs.back() * (1 + 0.5 * kHannBandwidth / q) <= sr / 2.0, "cqt: filter pass-band lies beyond Nyquist (",
+            freqs.back(), " Hz at sr ", sr, ")");
+  const double max_len = *std::max_element(lengths.begin(), lengths.end());
+  const int n_fft = static_cast<int>(std::pow(2.0, std::ceil(std::log2(max_len))));
+  const int bins = n_fft / 2 + 1;
+  std::vector<std::vector<std::pair<int, ComplexF>>> rows(static_cast<size_t>(n_filters));
+  M2C_PARALLEL_FOR
+  for (int b = 0; b < n_filters; ++b) {
+    const double ilen = lengths[b];
+    const double start = std::floor(-ilen / 2), stop = std::floor(ilen / 2);
+    const int n = static_cast<int>(stop - start);
+    const std::vector<double> w = get_window("hann", n);
+    std::vector<std::complex<double>> sig(static_cast<size_t>(n));
+    double l1 = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const double theta = (((start + j) * 2.0) * kPi) * freqs[b] / sr;
+      sig[j] = std::complex<double>(std::cos(theta) * w[j], std::sin(theta) * w[j]);
+      l1 += std::hypot(sig[j].real(), sig[j].imag());
+    }
+    if (l1 < std::numeric_limits<double>::min()) l1 = 1.0;
+    ComplexFft& fft = thread_complex_fft(n_fft);
+    std::complex<double>* in = fft.in();
+    std::fill(in, in + n_fft, std::complex<double>(0.0, 0.0));
+    const int lpad = (n_fft - n) / 2;
+    const double s = ilen / n_fft;
+    for (int j = 0; j < n; ++j) {
+      // normalise (float64), store complex64, scale by length/n_fft back into complex64
+      const float re = static_cast<float>(sig[j].real() / l1), im = static_cast<float>(sig[j].imag() / l1);
+      in[lpad + j] = std::complex<double>(static_cast<float>(re * s), static_cast<float>(im * s));
+    }
+    fft.forward();
+    const std::complex<double>* out = fft.out();
+    std::vector<double> mags(static_cast<size_t>(bins));
+    double norm = 0.0;
+    for (int k = 0; k < bins; ++k) {
+      mags[k] = std::hypot(out[k].real(), out[k].imag());
+      norm += mags[k];
+    }
+    std::vector<double> sorted = mags;
+    std::sort(sorted.begin(), sorted.end());
+    int thr = 0;
+    double cum = 0.0;
+    for (int k = 0; k < bins; ++k) {
+      cum += sorted[k] / norm;
+      if (!(cum < sparsity)) {
+        thr = k;
+        break;
+      }
+    }
+    const double cut = sorted[thr];
+    for (int k = 0; k < bins; ++k)
+      if (mags[k] >= cut)
+        rows[b].push_back({k, ComplexF(static_cast<float>(out[k].real()), static_cast<float>(out[k].imag()))});
+  }
+  SparseBasis basis;
+  basis.n_fft = n_fft;
+  basis.rows = n_filters;
+  basis.ptr.push_back(0);
+  for (const auto& r : rows) {
+    for (const auto& e : r) {
+      basis.col.push_back(e.first);
+      basis.val.push_back(e.second);
+    }
+    basis.ptr.push_back(static_cast<int>(basis.col.size()));
+  }
+  return basis;
+}
+
+}  // namespace
+
+// y: (N,) -> (T, n_octaves * bpo) complex64.
+MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtConfig& c, CqtInfo* info) {
+  const int bpo = c.bins_per_octave;
+  const int n_bins = c.n_octaves * bpo;
+  const int n_filters = std::min(bpo, n_bins);
+  M2C_CHECK(c.norm == 1 && c.window == "hann", "cqt: only L1-normalised Hann filters are implemented");
+  const double alpha = std::pow(2.0, 1.0 / bpo) - 1.0;
+  const double fmin = c.fmin * std::pow(2.0, tuning / bpo);
+  const double fmin_t = fmin * std::pow(2.0, static_cast<double>(n_bins - bpo) / bpo);
+  const double fmax_t = fmin * std::pow(2.0, static_cast<double>(n_bins - 1) / bpo);
+  const double q = c.filter_scale / alpha;
+  const double filter_cutoff = fmax_t * (1 + 0.5 * kHannBandwidth / q);
+  double sr = sr_in;
+  const double nyquist = sr / 2.0;
+  if (c.res_type == "auto") {
+    M2C_CHECK(filter_cutoff < kBwFastest * nyquist, "cqt: top-octave cutoff ", filter_cutoff,
+              " Hz needs librosa's kaiser_best path (>= 0.85 Nyquist), which is not implemented");
+  } else {
+    M2C_CHECK(c.res_type == "kaiser_fast", "cqt: unsupported res_type '", c.res_type, "'");
+  }
+  M2C_CHECK(!y_in.empty(), "cqt: empty signal");
+  std::vector<float> y(y_in.begin(), y_in.end());
+  int hop = c.hop_length;
+  // __early_downsample (kaiser_fast).
+  int ds1 = std::max(0, static_cast<int>(std::ceil(std::log2(kBwFastest * nyquist / filter_cutoff)) - 1) - 1);
+  int ds2 = std::max(0, num_two_factors(hop) - c.n_octaves + 1);
+  const int ds = std::min(ds1, ds2);
+  if (ds > 0) {
+    const int factor = 1 << ds;
+    hop /= factor;
+    M2C_CHECK(static_cast<int64_t>(y.size()) >= factor, "cqt: signal of ", y.size(),
+              " samples is too short for early downsampling by ", factor);
+    const double new_sr = sr / factor;
+    y = librosa_resample(y, sr, new_sr, true);
+    if (!c.scale) for (float& v : y) v *= static_cast<float>(std::sqrt(static_cast<double>(factor)));
+    sr = new_sr;
+  }
+  M2C_CHECK(num_two_factors(hop) >= c.n_octaves - 1, "cqt: hop_length ", c.hop_length, " has fewer than ",
+            c.n_octaves - 1, " factors of 2 needed by ", c.n_octaves, " octaves");
+  if (info) {
+    info->fmin_tuned = fmin;
+    info->q = q;
+    info->filter_cutoff = filter_cutoff;
+    info->early_downsample_count = ds;
+    info->octaves.clear();
+  }
+  StftConfig sc;
+  sc.window = "ones";
+  sc.center = true;
+  sc.pad_mode = c.pad_mode;
+  std::vector<MatCF> resp;
+  std::vector<float> my_y = y;
+  double my_sr = sr;
+  int my_hop = hop;
+  for (int i = 0; i < c.n_octaves; ++i) {
+    if (i > 0) {
+      M2C_CHECK(my_y.size() >= 2, "cqt: signal too short for octave ", i);
+      my_y = librosa_resample(my_y, 2.0, 1.0, true);
+      my_sr /= 2.0;
+      my_hop /= 2;
+    }
+    SparseBasis basis = cqt_filter_fft(my_sr, fmin_t * std::pow(2.0, -i), n_filters, bpo, c.filter_scale, c.sparsity);
+    const float bs = static_cast<float>(std::sqrt(sr / my_sr));
+    for (ComplexF& v : basis.val) v = ComplexF(v.real() * bs, v.imag() * bs);
+    sc.n_fft = basis.n_fft;
+    sc.win_length = basis.n_fft;
+    sc.hop_length = my_hop;
+    const MatCF d = stft(my_y, sc);  // (T_i, n_fft/2+1)
+    MatCF r(d.rows, n_filters);
+    M2C_PARALLEL_FOR
+    for (int64_t t = 0; t < d.rows; ++t) {
+      const ComplexF* x = d.row(t);
+      for (int b = 0; b < n_filters; ++b) {
+        float ar = 0.0f, ai = 0.0f;  // complex64 accumulation in column order (scipy csr)
+        for (int jj = basis.ptr[b]; jj < basis.ptr[b + 1]; ++jj) {
+          const ComplexF a = basis.val[jj], xv = x[basis.col[jj]];
+          const float pr = a.real() * xv.real() - a.imag() * xv.imag();
+          const float pi = a.real() * xv.imag() + a.imag() * xv.real();
+          ar += pr;
+          ai += pi;
+        }
+        r(t, b) = ComplexF(ar, ai);
+      }
+    }
+    if (info) {
+      CqtOctaveInfo oi;
+      oi.sr = my_sr;
+      oi.fmin_hz = fmin_t * std::pow(2.0, -i);
+      oi.hop_length = my_hop;
+      oi.n_fft = basis.n_fft;
+      oi.nnz = static_cast<int>(basis.val.size());
+      oi.n_samples = static_cast<int64_t>(my_y.size());
+      info->octaves.push_back(oi);
+    }
+    resp.push_back(std::move(r));
+  }
+  // __trim_stack: octave i fills bins [n_bins - bpo (i+1), n_bins - bpo i), frames cut to the shortest.
+  int64_t frames = resp[0].rows;
+  for (const auto& r : resp) frames = std::min(frames, r.rows);
+  MatCF out(frames, n_bins);
+  for (int i = 0; i < c.n_octaves; ++i) {
+    const int b0 = n_bins - bpo * (i + 1);
+    for (int64_t t = 0; t < frames; ++t)
+      for (int b = 0; b < n_filters; ++b) out(t, b0 + b) = resp[i](t, b);
+  }
+  if (c.scale) {
+    std::vector<double> len(static_cast<size_t>(n_bins));
+    for (int k = 0; k < n_bins; ++k) {
+      const double f = fmin * std::pow(2.0, static_cast<double>(k) / bpo);
+      len[k] = std::sqrt(q * sr / f);
+    }
+    for (int64_t t = 0; t < frames; ++t)
+      for (int k = 0; k < n_bins; ++k) {
+        const ComplexF v = out(t, k);
+        out(t, k) = ComplexF(static_cast<float>(v.real() / len[k]), static_cast<float>(v.imag() / len[k]));
+      }
+  }
+  return out;
+}
+
+// cqt_mag: (T, n_bins) -> (T, n_chroma).
+MatF chroma_from_cqt(const MatF& cqt_mag, int bins_per_octave, double fmin, const ChromaConfig& c) {
+  const int n_chroma = c.n_chroma;
+  M2C_CHECK(bins_per_octave % n_chroma == 0, "chroma: bins_per_octave ", bins_per_octave,
+            " is not a multiple of n_chroma ", n_chroma);
+  M2C_CHECK(c.norm == "inf" || c.norm == "none", "chroma: unsupported norm '", c.norm, "'");
+  const int n_merge = bins_per_octave / n_chroma;
+  const int64_t n_in = cqt_mag.cols;
+  // cq_to_chroma: repeat(eye(n_chroma), n_merge) rolled by -(n_merge // 2), tiled, rows rolled.
+  const double midi = 12.0 * (std::log2(fmin) - std::log2(440.0)) + 69.0;
+  double midi0 = std::fmod(midi, 12.0);
+  if (midi0 < 0) midi0 += 12.0;
+  const double rollf = c.base_c ? midi0 : midi0 - 9.0;
+  const int roll = static_cast<int>(std::nearbyint(rollf * (n_chroma / 12.0)));
+  std::vector<int> chroma_of(static_cast<size_t>(n_in));
+  for (int64_t j = 0; j < n_in; ++j) {
+    const int jj = static_cast<int>((j % bins_per_octave + n_merge / 2) % bins_per_octave);  // rolled column
+    const int row = jj / n_merge;
+    chroma_of[j] = ((row + roll) % n_chroma + n_chroma) % n_chroma;
+  }
+  MatF out(cqt_mag.rows, n_chroma);
+  const float tiny = std::numeric_limits<float>::min();
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < cqt_mag.rows; ++t) {
+    float* o = out.row(t);
+    const float* x = cqt_mag.row(t);
+    for (int64_t j = 0; j < n_in; ++j) o[chroma_of[j]] += x[j];
+    for (int k = 0; k < n_chroma; ++k)
+      if (o[k] < c.threshold) o[k] = 0.0f;
+    if (c.norm == "inf") {
+      float mx = 0.0f;
+      for (int k = 0; k < n_chroma; ++k) mx = std::max(mx, std::abs(o[k]));
+      const double len = mx < tiny ? 1.0 : static_cast<double>(mx);
+      for (int k = 0; k < n_chroma; ++k) o[k] = static_cast<float>(o[k] / len);
+    }
+  }
+  return out;
+}
+
+}  // namespace m2c::audio

@@ -1,0 +1,95 @@
+// piptrack + estimate_tuning (see pitch.h).
+#include "numpy_rounding.h"  // first: no FMA contraction (numpy rounding)
+
+#include "m2c/audio/pitch.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "m2c/audio/spectral.h"
+#include "m2c/base/error.h"
+
+namespace m2c::audio {
+
+// s: (T, K) float32 magnitudes.
+Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c) {
+  const int64_t K = s.cols;
+  M2C_CHECK(K == n_fft / 2 + 1, "piptrack: ", K, " bins do not match n_fft ", n_fft);
+  const double fmin = std::max(c.fmin, 0.0), fmax = std::min(c.fmax, sr / 2);
+  const std::vector<double> freqs = linspace(0.0, sr / 2, K);
+  const float tiny = std::numeric_limits<float>::min();
+  const float thr = static_cast<float>(c.threshold);
+  Pitches out;
+  std::vector<float> masked(static_cast<size_t>(K));
+  for (int64_t t = 0; t < s.rows; ++t) {
+    const float* x = s.row(t);
+    float mx = -std::numeric_limits<float>::infinity();
+    for (int64_t k = 0; k < K; ++k) mx = std::max(mx, x[k]);
+    const float ref = thr * mx;
+    for (int64_t k = 0; k < K; ++k) masked[k] = x[k] > ref ? x[k] : 0.0f;
+    for (int64_t k = 0; k < K; ++k) {
+      if (!(fmin <= freqs[k] && freqs[k] < fmax)) continue;
+      const float left = masked[k > 0 ? k - 1 : 0], right = masked[k + 1 < K ? k + 1 : K - 1];
+      if (!(masked[k] > left && masked[k] >= right)) continue;
+      float avg = 0.0f, shift = 0.0f;
+      if (k >= 1 && k + 1 < K) {
+        avg = 0.5f * (x[k + 1] - x[k - 1]);
+        float den = 2.0f * x[k] - x[k + 1] - x[k - 1];
+        den = den + (std::abs(den) < tiny ? 1.0f : 0.0f);
+        shift = avg / den;
+      }
+      const float pitch = static_cast<float>((static_cast<double>(k) + shift) * sr / n_fft);
+      const float dskew = 0.5f * avg * shift;
+      out.freq.push_back(pitch);
+      out.mag.push_back(x[k] + dskew);
+    }
+  }
+  return out;
+}
+
+namespace {
+// np.median of float32 values (mean of the two middle values in float32).
+float median_f32(std::vector<float> v) {
+  const size_t n = v.size();
+  std::nth_element(v.begin(), v.begin() + n / 2, v.end());
+  const float hi = v[n / 2];
+  if (n % 2) return hi;
+  const float lo = *std::max_element(v.begin(), v.begin() + n / 2);
+  return (lo + hi) / 2.0f;
+}
+}  // namespace
+
+double estimate_tuning(const MatF& s, double sr, int n_fft, const TuningConfig& c, int64_t* n_pitches) {
+  const Pitches p = piptrack(s, sr, n_fft, c.piptrack);
+  std::vector<float> mags;
+  for (size_t i = 0; i < p.freq.size(); ++i)
+    if (p.freq[i] > 0) mags.push_back(p.mag[i]);
+  const float threshold = mags.empty() ? 0.0f : median_f32(mags);
+  // pitch_tuning: residual of bins_per_octave * log2(f / 27.5) (float32), folded to [-0.5, 0.5).
+  const int nb = static_cast<int>(std::ceil(1.0 / c.resolution));
+  const std::vector<double> edges = linspace(-0.5, 0.5, nb + 1);
+  std::vector<int64_t> counts(static_cast<size_t>(nb), 0);
+  int64_t used = 0;
+  const float bpo = static_cast<float>(c.bins_per_octave);
+  for (size_t i = 0; i < p.freq.size(); ++i) {
+    const float f = p.freq[i];
+    if (!(f > 0) || !(p.mag[i] >= threshold)) continue;
+    const float octs = std::log2(f / 27.5f);
+    float r = std::fmod(bpo * octs, 1.0f);
+    if (r < 0) r += 1.0f;
+    if (r >= 0.5f) r -= 1.0f;
+    ++used;
+    const double rd = r;
+    if (rd < edges[0] || rd > edges[nb]) continue;
+    int64_t j = std::upper_bound(edges.begin(), edges.end(), rd) - edges.begin() - 1;
+    if (j >= nb) j = nb - 1;  // the last bin includes its right edge
+    ++counts[j];
+  }
+  if (n_pitches) *n_pitches = used;
+  if (used == 0) return 0.0;  // librosa warns and returns 0
+  const int64_t best = std::max_element(counts.begin(), counts.end()) - counts.begin();
+  return edges[best];
+}
+
+}  // namespace m2c::audio

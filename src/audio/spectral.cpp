@@ -1,0 +1,329 @@
+// STFT / iSTFT, mel filterbank, power_to_db, MFCC and delta (librosa 0.8.1 semantics; see
+// include/m2c/audio/spectral.h and reference/audio/README.md §2.1-2.3).
+#include "numpy_rounding.h"  // first: no FMA contraction (numpy rounding)
+
+#include "m2c/audio/spectral.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "m2c/audio/fft.h"
+#include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
+
+namespace m2c::audio {
+
+namespace {
+constexpr double kPi = 3.141592653589793;
+constexpr float kTinyF = std::numeric_limits<float>::min();  // numpy finfo(float32).tiny
+}  // namespace
+
+std::vector<double> linspace(double start, double stop, int64_t num) {
+  std::vector<double> y(static_cast<size_t>(std::max<int64_t>(num, 0)));
+  if (num <= 0) return y;
+  if (num == 1) {
+    y[0] = start;
+    return y;
+  }
+  const double step = (stop - start) / static_cast<double>(num - 1);
+  for (int64_t i = 0; i < num; ++i) y[i] = static_cast<double>(i) * step + start;
+  y[num - 1] = stop;
+  return y;
+}
+
+std::vector<double> get_window(const std::string& window, int length) {
+  M2C_CHECK(length >= 1, "get_window: length must be >= 1, got ", length);
+  std::vector<double> w(static_cast<size_t>(length), 1.0);
+  if (window == "ones") return w;
+  M2C_CHECK(window == "hann", "get_window: unsupported window '", window, "' (allowed: hann, ones)");
+  if (length == 1) return w;
+  // scipy general_cosine with sym=False: a symmetric window of length+1, last point dropped;
+  // fac = linspace(-pi, pi, length+1), w = 0.5 + 0.5 cos(fac).
+  const std::vector<double> fac = linspace(-kPi, kPi, length + 1);
+  for (int i = 0; i < length; ++i) w[i] = 0.5 + 0.5 * std::cos(fac[i]);
+  return w;
+}
+
+int64_t reflect_index(int64_t i, int64_t n) {
+  if (n <= 1) return 0;
+  const int64_t period = 2 * (n - 1);
+  int64_t m = i % period;
+  if (m < 0) m += period;
+  return m < n ? m : period - m;
+}
+
+int64_t stft_frames(int64_t n_samples, const StftConfig& c) {
+  if (c.center) return 1 + n_samples / c.hop_length;
+  M2C_CHECK(n_samples >= c.n_fft, "stft: signal of ", n_samples, " samples is shorter than n_fft ", c.n_fft);
+  return 1 + (n_samples - c.n_fft) / c.hop_length;
+}
+
+namespace {
+
+void check_stft_config(const StftConfig& c) {
+  M2C_CHECK(c.n_fft >= 2 && c.hop_length >= 1, "stft: bad n_fft ", c.n_fft, " / hop ", c.hop_length);
+  M2C_CHECK(c.win_length >= 1 && c.win_length <= c.n_fft, "stft: win_length ", c.win_length,
+            " must be in [1, n_fft=", c.n_fft, "]");
+  M2C_CHECK(c.pad_mode == "reflect" || c.pad_mode == "constant", "stft: unsupported pad_mode '",
+            c.pad_mode, "'");
+}
+
+// Window of win_length, zero-padded at the centre to n_fft (librosa util.pad_center).
+std::vector<double> padded_window(const StftConfig& c) {
+  const std::vector<double> w = get_window(c.window, c.win_length);
+  std::vector<double> out(static_cast<size_t>(c.n_fft), 0.0);
+  const int lpad = (c.n_fft - c.win_length) / 2;
+  std::copy(w.begin(), w.end(), out.begin() + lpad);
+  return out;
+}
+
+}  // namespace
+
+// y: (N,) float32 -> (T, n_fft/2+1) complex64.
+MatCF stft(std::span<const float> y, const StftConfig& c) {
+  check_stft_config(c);
+  const int64_t n = static_cast<int64_t>(y.size());
+  M2C_CHECK(n >= 1, "stft: empty signal");
+  const int64_t frames = stft_frames(n, c);
+  const int64_t bins = c.n_fft / 2 + 1;
+  const std::vector<double> w = padded_window(c);
+  const int64_t off = c.center ? c.n_fft / 2 : 0;
+  const bool reflect = c.pad_mode == "reflect";
+  MatCF out(frames, bins);
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < frames; ++t) {
+    RealFft& fft = thread_real_fft(c.n_fft);
+    double* in = fft.time();
+    const int64_t start = t * c.hop_length - off;
+    if (start >= 0 && start + c.n_fft <= n) {  // interior frame: no padding
+      const float* src = y.data() + start;
+      for (int j = 0; j < c.n_fft; ++j) in[j] = w[j] * static_cast<double>(src[j]);
+    } else {
+      for (int j = 0; j < c.n_fft; ++j) {
+        const int64_t i = start + j;
+        float s;
+        if (i >= 0 && i < n) {
+          s = y[i];
+        } else {
+          s = reflect ? y[reflect_index(i, n)] : 0.0f;
+        }
+        in[j] = w[j] * static_cast<double>(s);
+      }
+    }
+    fft.forward();
+    const std::complex<double>* f = fft.freq();
+    ComplexF* o = out.row(t);
+    for (int64_t k = 0; k < bins; ++k) o[k] = ComplexF(static_cast<float>(f[k].real()), static_cast<float>(f[k].imag()));
+  }
+  return out;
+}
+
+MatF magnitude(const MatCF& d, double power) {
+  M2C_CHECK(power == 1.0 || power == 2.0, "magnitude: power must be 1 or 2, got ", power);
+  MatF out(d.rows, d.cols);
+  const size_t n = d.v.size();
+  M2C_PARALLEL_FOR
+  for (int64_t i = 0; i < static_cast<int64_t>(n); ++i) {
+    // np.abs(complex64) -> float32: hypot, here as a double sqrt rounded once (vectorisable).
+    const double re = d.v[i].real(), im = d.v[i].imag();
+    const float m = static_cast<float>(std::sqrt(re * re + im * im));
+    out.v[i] = power == 2.0 ? m * m : m;
+  }
+  return out;
+}
+
+// d: (T, n_fft/2+1) -> (length,) float32.
+std::vector<float> istft(const MatCF& d, const StftConfig& c, int64_t length) {
+  check_stft_config(c);
+  const int64_t frames = d.rows;
+  const int64_t bins = c.n_fft / 2 + 1;
+  M2C_CHECK(d.cols == bins, "istft: got ", d.cols, " bins, n_fft ", c.n_fft, " needs ", bins);
+  M2C_CHECK(frames >= 1, "istft: no frames");
+  const std::vector<double> w = padded_window(c);
+  const int64_t n_out = c.n_fft + c.hop_length * (frames - 1);
+  std::vector<float> y(static_cast<size_t>(n_out), 0.0f);
+  std::vector<float> wss(static_cast<size_t>(n_out), 0.0f);
+  // Inverse FFTs in parallel over blocks of frames, overlap-add in frame order (per sample the
+  // float32 additions happen in increasing t, as in librosa's loop).
+  const int64_t block = 128;
+  std::vector<double> tmp(static_cast<size_t>(block * c.n_fft));
+  const double inv_n = 1.0 / c.n_fft;
+  for (int64_t b0 = 0; b0 < frames; b0 += block) {
+    const int64_t b1 = std::min(frames, b0 + block);
+    M2C_PARALLEL_FOR
+    for (int64_t t = b0; t < b1; ++t) {
+      RealFft& fft = thread_real_fft(c.n_fft);
+      const ComplexF* r = d.row(t);
+      std::complex<double>* f = fft.freq();
+      for (int64_t k = 0; k < bins; ++k) f[k] = std::complex<double>(r[k].real(), r[k].imag());
+      fft.inverse();
+      const double* x = fft.time();
+      double* o = tmp.data() + (t - b0) * c.n_fft;
+      for (int j = 0; j < c.n_fft; ++j) o[j] = w[j] * (x[j] * inv_n);
+    }
+    for (int64_t t = b0; t < b1; ++t) {
+      const double* o = tmp.data() + (t - b0) * c.n_fft;
+      float* dst = y.data() + t * c.hop_length;
+      float* ws = wss.data() + t * c.hop_length;
+      for (int j = 0; j < c.n_fft; ++j) {
+        dst[j] = static_cast<float>(static_cast<double>(dst[j]) + o[j]);
+        ws[j] = static_cast<float>(static_cast<double>(ws[j]) + w[j] * w[j]);
+      }
+    }
+  }
+  for (int64_t i = 0; i < n_out; ++i)
+    if (wss[i] > kTinyF) y[i] /= wss[i];
+  std::vector<float> out;
+  if (c.center) {
+    const int64_t h = c.n_fft / 2;
+    if (n_out > 2 * h) out.assign(y.begin() + h, y.end() - h);
+  } else {
+    out = std::move(y);
+  }
+  if (length >= 0) out.resize(static_cast<size_t>(length), 0.0f);
+  return out;
+}
+
+double hz_to_mel(double hz, bool htk) {
+  if (htk) return 2595.0 * std::log10(1.0 + hz / 700.0);
+  const double f_sp = 200.0 / 3;
+  double mel = hz / f_sp;
+  const double min_log_hz = 1000.0;
+  const double min_log_mel = min_log_hz / f_sp;
+  const double logstep = std::log(6.4) / 27.0;
+  if (hz >= min_log_hz) mel = min_log_mel + std::log(hz / min_log_hz) / logstep;
+  return mel;
+}
+
+double mel_to_hz(double mel, bool htk) {
+  if (htk) return 700.0 * (std::pow(10.0, mel / 2595.0) - 1.0);
+  const double f_sp = 200.0 / 3;
+  double hz = f_sp * mel;
+  const double min_log_hz = 1000.0;
+  const double min_log_mel = min_log_hz / f_sp;
+  const double logstep = std::log(6.4) / 27.0;
+  if (mel >= min_log_mel) hz = min_log_hz * std::exp(logstep * (mel - min_log_mel));
+  return hz;
+}
+
+MatF mel_filterbank(double sr, int n_fft, const MelConfig& c) {
+  M2C_CHECK(sr > 0 && n_fft >= 2 && c.n_mels >= 1, "mel_filterbank: bad sr ", sr, " / n_fft ", n_fft,
+            " / n_mels ", c.n_mels);
+  M2C_CHECK(c.norm == "slaney" || c.norm == "none", "mel_filterbank: unsupported norm '", c.norm, "'");
+  const double fmax = c.fmax < 0 ? sr / 2 : c.fmax;
+  M2C_CHECK(fmax > c.fmin, "mel_filterbank: fmax ", fmax, " must exceed fmin ", c.fmin);
+  const int64_t bins = n_fft / 2 + 1;
+  const std::vector<double> fftfreqs = linspace(0.0, sr / 2, bins);
+  const std::vector<double> mels = linspace(hz_to_mel(c.fmin, c.htk), hz_to_mel(fmax, c.htk), c.n_mels + 2);
+  std::vector<double> mel_f(mels.size());
+  for (size_t i = 0; i < mels.size(); ++i) mel_f[i] = mel_to_hz(mels[i], c.htk);
+  MatF fb(c.n_mels, bins);
+  for (int i = 0; i < c.n_mels; ++i) {
+    const double fd0 = mel_f[i + 1] - mel_f[i], fd1 = mel_f[i + 2] - mel_f[i + 1];
+    const double enorm = c.norm == "slaney" ? 2.0 / (mel_f[i + 2] - mel_f[i]) : 1.0;
+    for (int64_t k = 0; k < bins; ++k) {
+      const double lower = -(mel_f[i] - fftfreqs[k]) / fd0;
+      const double upper = (mel_f[i + 2] - fftfreqs[k]) / fd1;
+      // The triangle is stored as float32 first, then scaled in place (float32 *= float64).
+      const float tri = static_cast<float>(std::max(0.0, std::min(lower, upper)));
+      fb(i, k) = static_cast<float>(static_cast<double>(tri) * enorm);
+    }
+  }
+  return fb;
+}
+
+// fb: (M, K), s: (T, K) -> (T, M).
+MatF apply_filterbank(const MatF& fb, const MatF& s) {
+  M2C_CHECK(fb.cols == s.cols, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", s.cols);
+  // Non-zero range of each filter, so the product skips the zeros.
+  std::vector<int64_t> lo(fb.rows, 0), hi(fb.rows, 0);
+  for (int64_t m = 0; m < fb.rows; ++m) {
+    int64_t a = 0, b = -1;
+    for (int64_t k = 0; k < fb.cols; ++k)
+      if (fb(m, k) != 0.0f) {
+        if (b < 0) a = k;
+        b = k;
+      }
+    lo[m] = a;
+    hi[m] = b + 1;
+  }
+  MatF out(s.rows, fb.rows);
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < s.rows; ++t) {
+    const float* x = s.row(t);
+    for (int64_t m = 0; m < fb.rows; ++m) {
+      const float* f = fb.row(m);
+      double acc = 0.0;
+      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(f[k]) * x[k];
+      out(t, m) = static_cast<float>(acc);
+    }
+  }
+  return out;
+}
+
+MatF power_to_db(const MatF& s, const PowerToDbConfig& c, double* ref_used) {
+  M2C_CHECK(c.amin > 0, "power_to_db: amin must be > 0");
+  double ref = c.ref_value;
+  if (c.ref == "max") {
+    float mx = -std::numeric_limits<float>::infinity();
+    for (float x : s.v) mx = std::max(mx, x);
+    ref = mx;
+  } else {
+    M2C_CHECK(c.ref == "value", "power_to_db: unsupported ref '", c.ref, "'");
+  }
+  if (ref_used) *ref_used = ref;
+  const double ref_db = 10.0 * std::log10(std::max(c.amin, std::abs(ref)));
+  MatF out(s.rows, s.cols);
+  float top = -std::numeric_limits<float>::infinity();
+  for (size_t i = 0; i < s.v.size(); ++i) {
+    const float db = static_cast<float>(10.0 * std::log10(std::max(c.amin, static_cast<double>(s.v[i]))));
+    out.v[i] = static_cast<float>(static_cast<double>(db) - ref_db);
+    top = std::max(top, out.v[i]);
+  }
+  if (c.top_db >= 0) {
+    const float floor_db = static_cast<float>(static_cast<double>(top) - c.top_db);
+    for (float& x : out.v) x = std::max(x, floor_db);
+  }
+  return out;
+}
+
+// mel_db: (T, N) -> (T, n_mfcc).
+MatF mfcc(const MatF& mel_db, const MfccConfig& c) {
+  M2C_CHECK(c.dct_type == 2 && c.norm == "ortho" && c.lifter == 0, "mfcc: only DCT-II ortho without lifter");
+  const int64_t n = mel_db.cols;
+  M2C_CHECK(c.n_mfcc <= n, "mfcc: n_mfcc ", c.n_mfcc, " exceeds the ", n, " mel bands");
+  MatD basis(c.n_mfcc, n);
+  for (int k = 0; k < c.n_mfcc; ++k) {
+    const double s = (k == 0 ? std::sqrt(1.0 / (4.0 * n)) : std::sqrt(1.0 / (2.0 * n))) * 2.0;
+    for (int64_t i = 0; i < n; ++i) basis(k, i) = s * std::cos(kPi * k * (2.0 * i + 1.0) / (2.0 * n));
+  }
+  MatF out(mel_db.rows, c.n_mfcc);
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < mel_db.rows; ++t) {
+    const float* x = mel_db.row(t);
+    for (int k = 0; k < c.n_mfcc; ++k) {
+      const double* b = basis.row(k);
+      double acc = 0.0;
+      for (int64_t i = 0; i < n; ++i) acc += b[i] * x[i];
+      out(t, k) = static_cast<float>(acc);
+    }
+  }
+  return out;
+}
+
+// x: (T, C) -> (T, C), derivative along T.
+MatF delta(const MatF& x, const DeltaConfig& c) {
+  M2C_CHECK(c.width == 3 && c.order == 1 && c.mode == "interp", "delta: only width 3, order 1, interp");
+  const int64_t T = x.rows;
+  M2C_CHECK(T >= c.width, "delta: need at least ", c.width, " frames, got ", T);
+  MatF out(T, x.cols);
+  for (int64_t t = 0; t < T; ++t) {
+    const int64_t a = t == 0 ? 0 : (t == T - 1 ? T - 3 : t - 1);
+    for (int64_t j = 0; j < x.cols; ++j)
+      out(t, j) = static_cast<float>(0.5 * (static_cast<double>(x(a + 2, j)) - x(a, j)));
+  }
+  return out;
+}
+
+}  // namespace m2c::audio

@@ -1,0 +1,182 @@
+// Fused multi-head scaled-dot-product attention with an additive mask and optional dropout on the
+// weights, plus the mask builders (boolean -> additive, the GPT's 3x3 tiled block-causal mask).
+// Heads are read in place from (B, T, C) with row stride C (no permute copies); each (batch,
+// head) pair is one task of serial GEMMs, run in parallel (disjoint outputs). The softmax weights
+// P are saved; dropout masks are regenerated from the counter-based key.
+#include <cmath>
+#include <limits>
+
+#include "m2c/ops/ops.h"
+#include "m2c/tensor/gemm.h"
+#include "ops_internal.h"
+
+namespace m2c::ops {
+
+using namespace detail;
+using tensor::gemm_serial;
+
+namespace {
+
+struct AttnGeom {
+  int64_t B, Tq, Tk, C, H, D;
+  float scale;  // 1 / sqrt(D)
+  float p;      // dropout prob on weights
+  uint64_t key;
+  bool mask_batched;
+};
+
+inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p) : 0.f; }
+
+// Pd (Tq, Tk) = dropout(P) for task bh.
+void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
+  const float sc = drop_scale(g);
+  const uint64_t base = static_cast<uint64_t>(bh * g.Tq * g.Tk);
+  for (int64_t i = 0; i < g.Tq * g.Tk; ++i)
+    Pd[i] = counter_uniform(g.key, base + i) >= g.p ? P[i] * sc : 0.f;
+}
+
+// y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights.
+void attention_forward(const float* q, const float* k, const float* v, const float* mask,
+                       const AttnGeom& g, float* P, float* y) {
+  const int64_t TT = g.Tq * g.Tk;
+  const int nt = std::max(1, num_threads());
+  Tensor scratch = Tensor::empty(Shape{nt, g.p > 0.f ? TT : 1});
+  M2C_PARALLEL_FOR_IF(4.0 * g.B * g.H * TT * g.D >= 4.0e6)
+  for (int64_t bh = 0; bh < g.B * g.H; ++bh) {
+    const int64_t b = bh / g.H, h = bh % g.H;
+    const float* qb = q + b * g.Tq * g.C + h * g.D;
+    const float* kb = k + b * g.Tk * g.C + h * g.D;
+    const float* vb = v + b * g.Tk * g.C + h * g.D;
+    float* S = P + bh * TT;
+    gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, qb, g.C, kb, g.C, 0.f, S, g.Tk);
+    const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
+    for (int64_t i = 0; i < g.Tq; ++i) {
+      float* row = S + i * g.Tk;
+      if (mk)
+        for (int64_t j = 0; j < g.Tk; ++j) row[j] += mk[i * g.Tk + j];
+      float m = -std::numeric_limits<float>::infinity();
+      for (int64_t j = 0; j < g.Tk; ++j) m = std::max(m, row[j]);
+      if (m == -std::numeric_limits<float>::infinity()) {
+        for (int64_t j = 0; j < g.Tk; ++j) row[j] = 0.f;
+        continue;
+      }
+      float s = 0.f;
+      for (int64_t j = 0; j < g.Tk; ++j) {
+        row[j] = std::exp(row[j] - m);
+        s += row[j];
+      }
+      const float inv = 1.f / s;
+      for (int64_t j = 0; j < g.Tk; ++j) row[j] *= inv;
+    }
+    const float* W = S;
+    if (g.p > 0.f) {
+      float* Pd = scratch.data() + thread_index() * TT;
+      dropped_weights(S, g, bh, Pd);
+      W = Pd;
+    }
+    gemm_serial(false, false, g.Tq, g.D, g.Tk, 1.f, W, g.Tk, vb, g.C, 0.f,
+                y + b * g.Tq * g.C + h * g.D, g.C);
+  }
+}
+
+// dq, dk, dv (+=) from dy (B, Tq, C); any of them may be null.
+void attention_backward(const float* dy, const float* q, const float* k, const float* v,
+                        const float* P, const AttnGeom& g, float* dq, float* dk, float* dv) {
+  const int64_t TT = g.Tq * g.Tk;
+  const int nt = std::max(1, num_threads());
+  Tensor scratch = Tensor::empty(Shape{nt, 2 * TT});
+  const float sc = drop_scale(g);
+  M2C_PARALLEL_FOR_IF(4.0 * g.B * g.H * TT * g.D >= 4.0e6)
+  for (int64_t bh = 0; bh < g.B * g.H; ++bh) {
+    const int64_t b = bh / g.H, h = bh % g.H;
+    const int64_t qo = b * g.Tq * g.C + h * g.D, ko = b * g.Tk * g.C + h * g.D;
+    const float* Pb = P + bh * TT;
+    float* dS = scratch.data() + thread_index() * 2 * TT;
+    float* Pd = dS + TT;
+    const float* W = Pb;
+    if (g.p > 0.f) {
+      dropped_weights(Pb, g, bh, Pd);
+      W = Pd;
+    }
+    if (dv)
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, 1.f, dv + ko, g.C);
+    if (!dq && !dk) continue;
+    // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
+    gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk);
+    if (g.p > 0.f) {
+      const uint64_t base = static_cast<uint64_t>(bh * TT);
+      for (int64_t i = 0; i < TT; ++i)
+        dS[i] = counter_uniform(g.key, base + i) >= g.p ? dS[i] * sc : 0.f;
+    }
+    for (int64_t i = 0; i < g.Tq; ++i) {
+      float* r = dS + i * g.Tk;
+      const float* pr = Pb + i * g.Tk;
+      float s = 0.f;
+      for (int64_t j = 0; j < g.Tk; ++j) s += r[j] * pr[j];
+      for (int64_t j = 0; j < g.Tk; ++j) r[j] = pr[j] * (r[j] - s);
+    }
+    if (dq)
+      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k + ko, g.C, 1.f, dq + qo, g.C);
+    if (dk)
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q + qo, g.C, 1.f, dk + ko, g.C);
+  }
+}
+
+}  // namespace
+
+Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, AttentionParams p) {
+  M2C_CHECK(q.defined() && k.defined() && v.defined(), "attention: undefined input");
+  M2C_CHECK(q.ndim() == 3 && k.ndim() == 3 && v.ndim() == 3,
+            "attention: q, k, v must be (B, T, C),"
+            " got ",
+            q.shape().str(), ", ", k.shape().str(), ", ", v.shape().str());
+  M2C_CHECK(k.shape() == v.shape(), "attention: k ", k.shape().str(), " and v ", v.shape().str(),
+            " differ");
+  M2C_CHECK(q.dim(0) == k.dim(0) && q.dim(2) == k.dim(2), "attention: q ", q.shape().str(),
+            " and k ", k.shape().str(), " differ in batch or channels");
+  M2C_CHECK(p.n_head >= 1 && q.dim(2) % p.n_head == 0, "attention: channels ", q.dim(2),
+            " not divisible by n_head ", p.n_head);
+  M2C_CHECK(p.dropout_p >= 0.f && p.dropout_p < 1.f, "attention: dropout_p must be in [0, 1), got ",
+            p.dropout_p);
+  AttnGeom g{q.dim(0), q.dim(1),    k.dim(1),      q.dim(2), p.n_head, q.dim(2) / p.n_head,
+             0.f,      p.dropout_p, p.dropout_key, false};
+  g.scale = 1.f / std::sqrt(static_cast<float>(g.D));
+  if (mask.defined()) {
+    const Shape m2{g.Tq, g.Tk}, m3{g.B, g.Tq, g.Tk};
+    M2C_CHECK(mask.shape() == m2 || mask.shape() == m3, "attention: mask ", mask.shape().str(),
+              " must be ", m2.str(), " or ", m3.str());
+    g.mask_batched = mask.shape() == m3;
+  }
+  const Tensor tq = q.data(), tk = k.data(), tv = v.data();
+  Tensor P = Tensor::empty(Shape{g.B, g.H, g.Tq, g.Tk});
+  Tensor y = Tensor::empty(q.shape());
+  attention_forward(tq.data(), tk.data(), tv.data(), mask.defined() ? mask.data() : nullptr, g,
+                    P.data(), y.data());
+  return autograd::make_result(
+      y, "attention", {q, k, v}, [tq, tk, tv, P, g](const Tensor& gy, std::span<const Var> in) {
+        float* dq = in[0].requires_grad() ? gptr(in[0]) : nullptr;
+        float* dk = in[1].requires_grad() ? gptr(in[1]) : nullptr;
+        float* dv = in[2].requires_grad() ? gptr(in[2]) : nullptr;
+        attention_backward(gy.data(), tq.data(), tk.data(), tv.data(), P.data(), g, dq, dk, dv);
+      });
+}
+
+Tensor mask_from_bool(const std::vector<uint8_t>& allowed, int64_t tq, int64_t tk) {
+  M2C_CHECK(static_cast<int64_t>(allowed.size()) == tq * tk, "mask_from_bool: ", allowed.size(),
+            " entries for a (", tq, ", ", tk, ") mask");
+  Tensor m = Tensor::empty(Shape{tq, tk});
+  for (int64_t i = 0; i < tq * tk; ++i)
+    m.data()[i] = allowed[i] ? 0.f : -std::numeric_limits<float>::infinity();
+  return m;
+}
+
+Tensor block_causal_mask(int64_t t, int64_t streams) {
+  M2C_CHECK(t >= 1 && streams >= 1, "block_causal_mask: bad t ", t, " or streams ", streams);
+  const int64_t T = t * streams;
+  std::vector<uint8_t> allowed(T * T);
+  for (int64_t i = 0; i < T; ++i)
+    for (int64_t j = 0; j < T; ++j) allowed[i * T + j] = (j % t) <= (i % t);
+  return mask_from_bool(allowed, T, T);
+}
+
+}  // namespace m2c::ops

@@ -1,0 +1,278 @@
+// conv1d and conv_transpose1d (NCT layout, PyTorch semantics) through im2col + GEMM.
+//   conv1d:            out[n] (Cout, To) = W (Cout, Cin K) @ col(x[n]) (Cin K, To) + b
+//   conv_transpose1d:  out[n] (Cout, To) = col2im(W^T (Cout K, Cin) @ x[n] (Cin, T)) + b
+// where col(src)[(c, k), t] = src[c, t s - p + k d] (0 outside). Weight gradients stack G samples
+// along the GEMM's inner dimension (G from the shape only) and sum groups in order; input
+// gradients run in parallel over samples. Results do not depend on the thread count.
+#include <algorithm>
+#include <cstring>
+
+#include "m2c/ops/ops.h"
+#include "m2c/tensor/gemm.h"
+#include "ops_internal.h"
+
+namespace m2c::ops {
+
+namespace {
+
+using namespace detail;
+using tensor::gemm;
+using tensor::gemm_serial;
+
+struct Geom {
+  int64_t N, Cin, Cout, K, T, To;  // T: input length, To: output length
+  int s, p, d;
+};
+
+// col (C K, Tcol) with row stride ldcol: col[(c K + k), t] = src (C, Tsrc)[c, t s - p + k d].
+void im2col(const float* src, int64_t C, int64_t Tsrc, int64_t K, int s, int p, int d, int64_t Tcol,
+            float* col, int64_t ldcol) {
+  for (int64_t c = 0; c < C; ++c) {
+    const float* sr = src + c * Tsrc;
+    for (int64_t k = 0; k < K; ++k) {
+      float* cr = col + (c * K + k) * ldcol;
+      const int64_t base = k * d - p;
+      if (s == 1) {
+        // Valid t: 0 <= t + base < Tsrc.
+        const int64_t t0 = std::clamp<int64_t>(-base, 0, Tcol);
+        const int64_t t1 = std::clamp<int64_t>(Tsrc - base, t0, Tcol);
+        for (int64_t t = 0; t < t0; ++t) cr[t] = 0.f;
+        if (t1 > t0) std::memcpy(cr + t0, sr + t0 + base, sizeof(float) * (t1 - t0));
+        for (int64_t t = t1; t < Tcol; ++t) cr[t] = 0.f;
+      } else {
+        for (int64_t t = 0; t < Tcol; ++t) {
+          const int64_t i = t * s + base;
+          cr[t] = i >= 0 && i < Tsrc ? sr[i] : 0.f;
+        }
+      }
+    }
+  }
+}
+
+// dst (C, Tdst) [c, t s - p + k d] += col (C K, Tcol) [(c K + k), t].
+void col2im_add(const float* col, int64_t ldcol, int64_t C, int64_t Tdst, int64_t K, int s, int p,
+                int d, int64_t Tcol, float* dst) {
+  for (int64_t c = 0; c < C; ++c) {
+    float* dr = dst + c * Tdst;
+    for (int64_t k = 0; k < K; ++k) {
+      const float* cr = col + (c * K + k) * ldcol;
+      const int64_t base = k * d - p;
+      for (int64_t t = 0; t < Tcol; ++t) {
+        const int64_t i = t * s + base;
+        if (i >= 0 && i < Tdst) dr[i] += cr[t];
+      }
+    }
+  }
+}
+
+// out (N, C, T) += b (C) broadcast.
+void add_bias(const float* b, int64_t N, int64_t C, int64_t T, float* out) {
+  M2C_PARALLEL_FOR_IF(N * C * T >= kParallelElems)
+  for (int64_t nc = 0; nc < N * C; ++nc) {
+    const float v = b[nc % C];
+    float* o = out + nc * T;
+    for (int64_t t = 0; t < T; ++t) o[t] += v;
+  }
+}
+
+// db (C) += sum over n, t of g (N, C, T).
+void bias_grad(const float* g, int64_t N, int64_t C, int64_t T, float* db) {
+  M2C_PARALLEL_FOR_IF(N * C * T >= kParallelElems)
+  for (int64_t c = 0; c < C; ++c) {
+    double s = 0;
+    for (int64_t n = 0; n < N; ++n)
+      for (int64_t t = 0; t < T; ++t) s += g[(n * C + c) * T + t];
+    db[c] += static_cast<float>(s);
+  }
+}
+
+// Samples per group so a weight-gradient GEMM has an inner dimension of >= 512.
+int64_t group_size(int64_t N, int64_t len) {
+  return std::clamp<int64_t>((512 + std::max<int64_t>(len, 1) - 1) / std::max<int64_t>(len, 1), 1,
+                             std::max<int64_t>(N, 1));
+}
+
+// Whether per-sample GEMMs run in parallel over samples (serial GEMMs) or in sequence (parallel
+// GEMMs). Depends on the batch size only.
+bool per_sample_parallel(int64_t N) { return N >= 4; }
+
+// For n < N: fn(n, scratch) with a scratch buffer of `scratch_len` floats per thread.
+// `work` (flops) only decides whether threads are used, not how the sums are formed.
+template <class F>
+void for_samples(int64_t N, int64_t scratch_len, double work, F fn) {
+  const bool par = per_sample_parallel(N);
+  const int nt = par ? std::max(1, num_threads()) : 1;
+  Tensor scratch = Tensor::empty(Shape{nt, std::max<int64_t>(scratch_len, 1)});
+  if (par) {
+    M2C_PARALLEL_FOR_IF(work >= 4.0e6)
+    for (int64_t n = 0; n < N; ++n) fn(n, scratch.data() + thread_index() * scratch.dim(1), true);
+  } else {
+    for (int64_t n = 0; n < N; ++n) fn(n, scratch.data(), false);
+  }
+}
+
+void gemm_any(bool serial, bool ta, bool tb, int64_t M, int64_t N, int64_t K, const float* A,
+              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+  if (serial)
+    gemm_serial(ta, tb, M, N, K, 1.f, A, lda, B, ldb, beta, C, ldc);
+  else
+    gemm(ta, tb, M, N, K, 1.f, A, lda, B, ldb, beta, C, ldc);
+}
+
+// ---- conv1d kernels ----
+
+// y (N, Cout, To) = conv(x (N, Cin, T), w (Cout, Cin, K)).
+void conv1d_forward(const float* x, const float* w, const Geom& g, float* y) {
+  const int64_t CK = g.Cin * g.K;
+  for_samples(g.N, CK * g.To, 2.0 * g.N * CK * g.To * g.Cout,
+              [&](int64_t n, float* col, bool serial) {
+                im2col(x + n * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To, col, g.To);
+                gemm_any(serial, false, false, g.Cout, g.To, CK, w, CK, col, g.To, 0.f,
+                         y + n * g.Cout * g.To, g.To);
+              });
+}
+
+// dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
+void conv1d_backward(const float* dy, const float* x, const float* w, const Geom& g, float* dx,
+                     float* dw) {
+  const int64_t CK = g.Cin * g.K;
+  if (dx) {
+    for_samples(
+        g.N, CK * g.To, 2.0 * g.N * CK * g.To * g.Cout, [&](int64_t n, float* dcol, bool serial) {
+          gemm_any(serial, true, false, CK, g.To, g.Cout, w, CK, dy + n * g.Cout * g.To, g.To, 0.f,
+                   dcol, g.To);
+          col2im_add(dcol, g.To, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To, dx + n * g.Cin * g.T);
+        });
+  }
+  if (dw) {
+    const int64_t G = group_size(g.N, g.To);
+    const int64_t L = G * g.To;
+    Tensor colG = Tensor::empty(Shape{CK, L}), dyG = Tensor::empty(Shape{g.Cout, L});
+    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+      const int64_t gn = std::min(G, g.N - n0);
+      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+      for (int64_t j = 0; j < gn; ++j) {
+        im2col(x + (n0 + j) * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
+               colG.data() + j * g.To, L);
+        for (int64_t c = 0; c < g.Cout; ++c)
+          std::memcpy(dyG.data() + c * L + j * g.To, dy + ((n0 + j) * g.Cout + c) * g.To,
+                      sizeof(float) * g.To);
+      }
+      gemm(false, true, g.Cout, CK, gn * g.To, 1.f, dyG.data(), L, colG.data(), L, 1.f, dw, CK);
+    }
+  }
+}
+
+// ---- conv_transpose1d kernels ----
+
+// y (N, Cout, To) = convT(x (N, Cin, T), w (Cin, Cout, K)).
+void conv_transpose1d_forward(const float* x, const float* w, const Geom& g, float* y) {
+  const int64_t CK = g.Cout * g.K;
+  for_samples(g.N, CK * g.T, 2.0 * g.N * CK * g.T * g.Cin, [&](int64_t n, float* col, bool serial) {
+    gemm_any(serial, true, false, CK, g.T, g.Cin, w, CK, x + n * g.Cin * g.T, g.T, 0.f, col, g.T);
+    float* yn = y + n * g.Cout * g.To;
+    std::memset(yn, 0, sizeof(float) * g.Cout * g.To);
+    col2im_add(col, g.T, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, yn);
+  });
+}
+
+// dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
+void conv_transpose1d_backward(const float* dy, const float* x, const float* w, const Geom& g,
+                               float* dx, float* dw) {
+  const int64_t CK = g.Cout * g.K;
+  if (dx) {
+    for_samples(g.N, CK * g.T, 2.0 * g.N * CK * g.T * g.Cin,
+                [&](int64_t n, float* col, bool serial) {
+                  im2col(dy + n * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, col, g.T);
+                  gemm_any(serial, false, false, g.Cin, g.T, CK, w, CK, col, g.T, 1.f,
+                           dx + n * g.Cin * g.T, g.T);
+                });
+  }
+  if (dw) {
+    const int64_t G = group_size(g.N, g.T);
+    const int64_t L = G * g.T;
+    Tensor colG = Tensor::empty(Shape{CK, L}), xG = Tensor::empty(Shape{g.Cin, L});
+    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+      const int64_t gn = std::min(G, g.N - n0);
+      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+      for (int64_t j = 0; j < gn; ++j) {
+        im2col(dy + (n0 + j) * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T,
+               colG.data() + j * g.T, L);
+        for (int64_t c = 0; c < g.Cin; ++c)
+          std::memcpy(xG.data() + c * L + j * g.T, x + ((n0 + j) * g.Cin + c) * g.T,
+                      sizeof(float) * g.T);
+      }
+      gemm(false, true, g.Cin, CK, gn * g.T, 1.f, xG.data(), L, colG.data(), L, 1.f, dw, CK);
+    }
+  }
+}
+
+Var conv_common(const Var& x, const Var& w, const Var& b, const Geom& g, bool transposed,
+                const char* name) {
+  const Tensor tx = x.data(), tw = w.data();
+  Tensor y = Tensor::empty(Shape{g.N, g.Cout, g.To});
+  if (transposed)
+    conv_transpose1d_forward(tx.data(), tw.data(), g, y.data());
+  else
+    conv1d_forward(tx.data(), tw.data(), g, y.data());
+  if (b.defined()) add_bias(b.data().data(), g.N, g.Cout, g.To, y.data());
+  std::vector<Var> inputs{x, w};
+  if (b.defined()) inputs.push_back(b);
+  return autograd::make_result(y, name, std::move(inputs),
+                               [tx, tw, g, transposed](const Tensor& gy, std::span<const Var> in) {
+                                 float* dx = in[0].requires_grad() ? gptr(in[0]) : nullptr;
+                                 float* dw = in[1].requires_grad() ? gptr(in[1]) : nullptr;
+                                 if (dx || dw) {
+                                   if (transposed)
+                                     conv_transpose1d_backward(gy.data(), tx.data(), tw.data(), g,
+                                                               dx, dw);
+                                   else
+                                     conv1d_backward(gy.data(), tx.data(), tw.data(), g, dx, dw);
+                                 }
+                                 if (in.size() > 2 && in[2].requires_grad())
+                                   bias_grad(gy.data(), g.N, g.Cout, g.To, gptr(in[2]));
+                               });
+}
+
+}  // namespace
+
+Var conv1d(const Var& x, const Var& w, const Var& b, Conv1dParams p) {
+  M2C_CHECK(x.defined() && w.defined(), "conv1d: undefined input");
+  M2C_CHECK(x.ndim() == 3, "conv1d: input must be (N, Cin, T), got ", x.shape().str());
+  M2C_CHECK(w.ndim() == 3, "conv1d: weight must be (Cout, Cin, K), got ", w.shape().str());
+  M2C_CHECK(x.dim(1) == w.dim(1), "conv1d: input ", x.shape().str(), " has ", x.dim(1),
+            " channels but weight ", w.shape().str(), " expects ", w.dim(1));
+  M2C_CHECK(p.stride >= 1 && p.dilation >= 1 && p.padding >= 0, "conv1d: bad stride ", p.stride,
+            " / dilation ", p.dilation, " / padding ", p.padding);
+  if (b.defined())
+    M2C_CHECK(b.shape() == Shape{w.dim(0)}, "conv1d: bias ", b.shape().str(),
+              " does not match weight ", w.shape().str());
+  Geom g{x.dim(0), x.dim(1), w.dim(0), w.dim(2), x.dim(2), 0, p.stride, p.padding, p.dilation};
+  const int64_t span = g.d * (g.K - 1) + 1;
+  M2C_CHECK(g.T + 2 * g.p >= span, "conv1d: input ", x.shape().str(), " padded by ", g.p,
+            " is shorter than the kernel span ", span);
+  g.To = (g.T + 2 * g.p - span) / g.s + 1;
+  return conv_common(x, w, b, g, false, "conv1d");
+}
+
+Var conv_transpose1d(const Var& x, const Var& w, const Var& b, ConvTranspose1dParams p) {
+  M2C_CHECK(x.defined() && w.defined(), "conv_transpose1d: undefined input");
+  M2C_CHECK(x.ndim() == 3, "conv_transpose1d: input must be (N, Cin, T), got ", x.shape().str());
+  M2C_CHECK(w.ndim() == 3, "conv_transpose1d: weight must be (Cin, Cout, K), got ",
+            w.shape().str());
+  M2C_CHECK(x.dim(1) == w.dim(0), "conv_transpose1d: input ", x.shape().str(), " has ", x.dim(1),
+            " channels but weight ", w.shape().str(), " expects ", w.dim(0));
+  M2C_CHECK(p.stride >= 1 && p.dilation >= 1 && p.padding >= 0 && p.output_padding >= 0 &&
+                (p.output_padding < p.stride || p.output_padding < p.dilation),
+            "conv_transpose1d: bad stride ", p.stride, " / dilation ", p.dilation, " / padding ",
+            p.padding, " / output_padding ", p.output_padding);
+  if (b.defined())
+    M2C_CHECK(b.shape() == Shape{w.dim(1)}, "conv_transpose1d: bias ", b.shape().str(),
+              " does not match weight ", w.shape().str());
+  Geom g{x.dim(0), x.dim(1), w.dim(1), w.dim(2), x.dim(2), 0, p.stride, p.padding, p.dilation};
+  g.To = (g.T - 1) * g.s - 2 * g.p + g.d * (g.K - 1) + p.output_padding + 1;
+  M2C_CHECK(g.To > 0, "conv_transpose1d: output length ", g.To, " for input ", x.shape().str());
+  return conv_common(x, w, b, g, true, "conv_transpose1d");
+}
+
+}  // namespace m2c::ops

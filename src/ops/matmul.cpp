@@ -1,0 +1,145 @@
+// matmul (2-D, batched, batched x shared 2-D) and linear (x W^T + b, PyTorch's W layout), all
+// through tensor::gemm. Batches of small products run in parallel over the batch with one serial
+// GEMM each; large products use the blocked parallel gemm. The choice depends on shapes only.
+#include "m2c/ops/ops.h"
+#include "m2c/tensor/gemm.h"
+#include "ops_internal.h"
+
+namespace m2c::ops {
+
+namespace {
+
+using namespace detail;
+using tensor::gemm;
+using tensor::gemm_serial;
+
+constexpr double kSmallGemmFlops = 4.0e6;
+
+// C[b] (M,N) = op(A[b]) op(B[b]) + beta C[b] for b < nb; stride_* = 0 shares a matrix.
+void batched_gemm(int64_t nb, bool ta, bool tb, int64_t M, int64_t N, int64_t K, const float* A,
+                  int64_t stride_a, const float* B, int64_t stride_b, float beta, float* C,
+                  int64_t stride_c) {
+  const int64_t lda = ta ? M : K, ldb = tb ? K : N;
+  if (2.0 * M * N * K < kSmallGemmFlops && nb > 1) {
+    M2C_PARALLEL_FOR_IF(2.0 * M * N * K * nb >= kSmallGemmFlops)
+    for (int64_t b = 0; b < nb; ++b)
+      gemm_serial(ta, tb, M, N, K, 1.f, A + b * stride_a, lda, B + b * stride_b, ldb, beta,
+                  C + b * stride_c, N);
+  } else {
+    for (int64_t b = 0; b < nb; ++b)
+      gemm(ta, tb, M, N, K, 1.f, A + b * stride_a, lda, B + b * stride_b, ldb, beta,
+           C + b * stride_c, N);
+  }
+}
+
+}  // namespace
+
+Var matmul(const Var& a, const Var& b) {
+  M2C_CHECK(a.defined() && b.defined(), "matmul: undefined input");
+  const Shape& sa = a.shape();
+  const Shape& sb = b.shape();
+  M2C_CHECK(sa.size() >= 2 && sb.size() >= 2, "matmul: needs >= 2-D inputs, got ", sa.str(),
+            " and ", sb.str());
+  const int64_t M = sa[sa.size() - 2], K = sa[sa.size() - 1];
+  const int64_t K2 = sb[sb.size() - 2], N = sb[sb.size() - 1];
+  M2C_CHECK(K == K2, "matmul: inner dimensions differ: ", sa.str(), " @ ", sb.str());
+  Shape out_shape;
+  int64_t nb = 1;
+  bool shared_b = sb.size() == 2;
+  if (!shared_b) {
+    M2C_CHECK(sa.size() == sb.size(), "matmul: batch dims differ: ", sa.str(), " @ ", sb.str());
+    for (int i = 0; i + 2 < sa.size(); ++i)
+      M2C_CHECK(sa[i] == sb[i], "matmul: batch dims differ: ", sa.str(), " @ ", sb.str());
+  }
+  for (int i = 0; i + 2 < sa.size(); ++i) {
+    out_shape.push_back(sa[i]);
+    nb *= sa[i];
+  }
+  out_shape.push_back(M);
+  out_shape.push_back(N);
+  Tensor out = Tensor::empty(out_shape);
+  const Tensor ta = a.data(), tb = b.data();
+  if (shared_b) {
+    gemm(false, false, nb * M, N, K, 1.f, ta.data(), K, tb.data(), N, 0.f, out.data(), N);
+  } else {
+    batched_gemm(nb, false, false, M, N, K, ta.data(), M * K, tb.data(), K * N, 0.f, out.data(),
+                 M * N);
+  }
+  return autograd::make_result(
+      out, "matmul", {a, b},
+      [ta, tb, nb, M, N, K, shared_b](const Tensor& g, std::span<const Var> in) {
+        // dA (M,K) += g (M,N) @ B^T;  dB (K,N) += A^T @ g.
+        if (in[0].requires_grad()) {
+          float* ga = gptr(in[0]);
+          if (shared_b) {
+            gemm(false, true, nb * M, K, N, 1.f, g.data(), N, tb.data(), N, 1.f, ga, K);
+          } else {
+            batched_gemm(nb, false, true, M, K, N, g.data(), M * N, tb.data(), K * N, 1.f, ga,
+                         M * K);
+          }
+        }
+        if (in[1].requires_grad()) {
+          float* gb = gptr(in[1]);
+          if (shared_b) {
+            gemm(true, false, K, N, nb * M, 1.f, ta.data(), K, g.data(), N, 1.f, gb, N);
+          } else {
+            batched_gemm(nb, true, false, K, N, M, ta.data(), M * K, g.data(), M * N, 1.f, gb,
+                         K * N);
+          }
+        }
+      });
+}
+
+Var linear(const Var& x, const Var& w, const Var& b) {
+  M2C_CHECK(x.defined() && w.defined(), "linear: undefined input");
+  const Shape& sx = x.shape();
+  M2C_CHECK(w.ndim() == 2, "linear: weight must be (out, in), got ", w.shape().str());
+  M2C_CHECK(sx.size() >= 1 && sx[sx.size() - 1] == w.dim(1), "linear: input ", sx.str(),
+            " does not match weight (out, in) ", w.shape().str());
+  const int64_t in_f = w.dim(1), out_f = w.dim(0);
+  const bool has_b = b.defined();
+  if (has_b)
+    M2C_CHECK(b.ndim() == 1 && b.dim(0) == out_f, "linear: bias ", b.shape().str(),
+              " does not match weight ", w.shape().str());
+  const int64_t R = in_f ? x.numel() / in_f : 0;
+  Shape out_shape = sx;
+  out_shape[out_shape.size() - 1] = out_f;
+  Tensor out = Tensor::empty(out_shape);
+  const Tensor tx = x.data(), tw = w.data();
+  // out (R, out) = x (R, in) @ W^T (in, out) [+ b].
+  if (has_b) {
+    const float* bp = b.data().data();
+    float* o = out.data();
+    M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
+    for (int64_t r = 0; r < R; ++r)
+      for (int64_t j = 0; j < out_f; ++j) o[r * out_f + j] = bp[j];
+  }
+  gemm(false, true, R, out_f, in_f, 1.f, tx.data(), in_f, tw.data(), in_f, has_b ? 1.f : 0.f,
+       out.data(), out_f);
+  std::vector<Var> inputs{x, w};
+  if (has_b) inputs.push_back(b);
+  return autograd::make_result(
+      out, "linear", std::move(inputs),
+      [tx, tw, R, in_f, out_f, has_b](const Tensor& g, std::span<const Var> in) {
+        if (in[0].requires_grad())  // dx (R,in) += g (R,out) @ W (out,in)
+          gemm(false, false, R, in_f, out_f, 1.f, g.data(), out_f, tw.data(), in_f, 1.f,
+               gptr(in[0]), in_f);
+        if (in[1].requires_grad())  // dW (out,in) += g^T (out,R) @ x (R,in)
+          gemm(true, false, out_f, in_f, R, 1.f, g.data(), out_f, tx.data(), in_f, 1.f, gptr(in[1]),
+               in_f);
+        if (has_b && in[2].requires_grad()) {  // db (out) += column sums of g
+          float* gb = gptr(in[2]);
+          const float* gp = g.data();
+          constexpr int64_t kCols = 64;
+          const int64_t nblk = (out_f + kCols - 1) / kCols;
+          M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
+          for (int64_t blk = 0; blk < nblk; ++blk) {
+            const int64_t j0 = blk * kCols, j1 = std::min(out_f, j0 + kCols);
+            for (int64_t r = 0; r < R; ++r)
+              for (int64_t j = j0; j < j1; ++j) gb[j] += gp[r * out_f + j];
+          }
+        }
+      });
+}
+
+}  // namespace m2c::ops

@@ -1,0 +1,304 @@
+// The generic training loop: sampler, schedule, Adam, metrics, validation, checkpoints, resume.
+#include "m2c/train/loop.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "m2c/base/log.h"
+#include "m2c/base/parallel.h"
+#include "m2c/io/file.h"
+#include "m2c/optim/checkpoint.h"
+
+namespace m2c::train {
+
+namespace {
+
+constexpr const char* kBatchKey = "loop.batch_in_epoch";
+
+io::NdArray i64_scalar(int64_t v) {
+  io::NdArray a;
+  a.dtype = io::DType::kI64;
+  a.bytes.resize(8);
+  std::memcpy(a.bytes.data(), &v, 8);
+  return a;
+}
+
+double now_s() {
+  using namespace std::chrono;
+  return duration<double>(steady_clock::now().time_since_epoch()).count();
+}
+
+// Keys of the "train" section that may differ between a run and its resumption.
+bool resumable_difference(const std::string& key) {
+  static const char* kFree[] = {"epochs",    "max_steps",  "log_every",  "checkpoint_every",
+                                "keep_every", "val_every", "val_batches", "threads",
+                                "max_memory_gb"};
+  for (const char* k : kFree)
+    if (key == k) return true;
+  return false;
+}
+
+// First differing key path between two configs ("" when equal), skipping the free train keys.
+std::string first_difference(const io::Json& a, const io::Json& b, const std::string& path) {
+  if (a.is_object() && b.is_object()) {
+    for (auto it = a.begin(); it != a.end(); ++it) {
+      const std::string key = path.empty() ? it.key() : path + "." + it.key();
+      if (path == "train" && resumable_difference(it.key())) continue;
+      if (!b.contains(it.key())) return key;
+      std::string d = first_difference(it.value(), b.at(it.key()), key);
+      if (!d.empty()) return d;
+    }
+    for (auto it = b.begin(); it != b.end(); ++it) {
+      if (path == "train" && resumable_difference(it.key())) continue;
+      if (!a.contains(it.key())) return path.empty() ? it.key() : path + "." + it.key();
+    }
+    return "";
+  }
+  return a == b ? "" : (path.empty() ? std::string("<root>") : path);
+}
+
+// Drops metric lines whose "step" is beyond `step` (the resumed checkpoint's).
+void truncate_metrics(const std::string& path, int64_t step) {
+  if (!io::file_exists(path)) return;
+  std::istringstream in(io::read_text_file(path));
+  std::string line, kept;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    try {
+      io::Json j = io::Json::parse(line);
+      if (j.contains("step") && j["step"].is_number_integer() && j["step"].get<int64_t>() > step)
+        continue;
+    } catch (const io::Json::exception&) {
+      continue;  // a torn last line of a killed run
+    }
+    kept += line + "\n";
+  }
+  io::atomic_write_text(path, kept);
+}
+
+std::string format_status(const LossTerms& t) {
+  std::ostringstream os;
+  os.precision(4);
+  for (size_t i = 0; i < t.size() && i < 4; ++i) os << (i ? " " : "") << t[i].first << " " << t[i].second;
+  return os.str();
+}
+
+}  // namespace
+
+nn::ParamList Task::trainable_params() { return nn::trainable(params()); }
+
+std::vector<int64_t> epoch_order(int64_t n, const std::string& sampler, int64_t seed,
+                                 int64_t epoch) {
+  M2C_CHECK(n > 0, "epoch_order: no items");
+  Rng rng(mix64(static_cast<uint64_t>(seed) * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(epoch)));
+  std::vector<int64_t> order(static_cast<size_t>(n));
+  if (sampler == "replacement") {
+    for (auto& o : order) o = static_cast<int64_t>(rng.randint(static_cast<uint64_t>(n)));
+  } else if (sampler == "shuffle") {
+    for (int64_t i = 0; i < n; ++i) order[i] = i;
+    for (int64_t i = n - 1; i > 0; --i) {  // Fisher-Yates
+      const int64_t j = static_cast<int64_t>(rng.randint(static_cast<uint64_t>(i + 1)));
+      std::swap(order[i], order[j]);
+    }
+  } else if (sampler == "sequential") {
+    for (int64_t i = 0; i < n; ++i) order[i] = i;
+  } else {
+    M2C_FAIL("unknown sampler '", sampler, "'; allowed: replacement, shuffle, sequential");
+  }
+  return order;
+}
+
+int64_t batches_per_epoch(int64_t n, int batch_size, bool drop_last) {
+  M2C_CHECK(batch_size > 0, "batch_size must be positive");
+  return drop_last ? n / batch_size : (n + batch_size - 1) / batch_size;
+}
+
+double lr_at(const LoopConfig& cfg, int64_t epoch, int64_t step) {
+  const int64_t t = cfg.schedule_unit == "step" ? step : epoch;
+  return optim::scheduled_lr(cfg.schedule, cfg.optim.lr, t);
+}
+
+std::string checkpoint_path(const std::string& run_dir) { return run_dir + "/checkpoint.safetensors"; }
+std::string epoch_checkpoint_path(const std::string& run_dir, int64_t epoch) {
+  return str_cat(run_dir, "/checkpoint_e", epoch, ".safetensors");
+}
+std::string metrics_path(const std::string& run_dir) { return run_dir + "/metrics.jsonl"; }
+std::string run_config_path(const std::string& run_dir) { return run_dir + "/config.json"; }
+
+std::string resolve_checkpoint(const std::string& run_or_file) {
+  if (run_or_file.size() > 12 && run_or_file.substr(run_or_file.size() - 12) == ".safetensors") {
+    M2C_CHECK(io::file_exists(run_or_file), "checkpoint '", run_or_file, "' does not exist");
+    return run_or_file;
+  }
+  const std::string p = checkpoint_path(run_or_file);
+  M2C_CHECK(io::file_exists(p), "run '", run_or_file, "' has no checkpoint (", p,
+            " missing): train it first");
+  return p;
+}
+
+LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
+                    const std::string& run_dir, bool resume) {
+  const double t_start = now_s();
+  if (cfg.threads > 0) set_num_threads(cfg.threads);
+  io::make_dirs(run_dir);
+  const nn::ParamList params = task.params();
+  optim::Adam opt(task.trainable_params(), cfg.optim);
+  M2C_CHECK(!opt.params().empty(), "train ", task.type(), ": the model has no trainable parameters");
+  Rng model_rng(mix64(static_cast<uint64_t>(cfg.seed) ^ 0x6d6f64656c5f726eull));
+  optim::TrainState ts;
+  ts.rngs = {{"model", &model_rng}};
+  int64_t batch_in_epoch = 0;
+  const std::string ck = checkpoint_path(run_dir);
+  if (resume) {
+    M2C_CHECK(io::file_exists(ck), "--resume: '", ck, "' does not exist (nothing to resume)");
+    io::Json stored = optim::load_checkpoint(ck, params, &opt, &ts);
+    if (!stored.is_null()) {
+      const std::string d = first_difference(stored, config, "");
+      M2C_CHECK(d.empty(), "--resume: config key '", d, "' differs from the one of '", ck,
+                "' (", stored.contains("type") ? stored["type"].dump() : std::string("?"),
+                "); only train.{epochs,max_steps,log_every,...} may change");
+    }
+    auto it = ts.extra.find(kBatchKey);
+    M2C_CHECK(it != ts.extra.end(), "--resume: '", ck, "' has no ", kBatchKey, " entry");
+    batch_in_epoch = it->second.to_i64().at(0);
+    ts.extra.erase(it);
+    task.load_state(ts.extra);
+    truncate_metrics(metrics_path(run_dir), ts.step);
+    log_info("resuming ", task.type(), " from '", ck, "' at step ", ts.step, ", epoch ", ts.epoch + 1,
+             ", batch ", batch_in_epoch);
+  } else {
+    // A fresh run replaces any previous metrics.
+    io::atomic_write_text(metrics_path(run_dir), "");
+  }
+
+  const int64_t n = task.train_size();
+  M2C_CHECK(n > 0, "train ", task.type(), ": the training split has no items (windows)");
+  const int64_t nb = batches_per_epoch(n, cfg.batch_size, cfg.drop_last);
+  M2C_CHECK(nb > 0, "train ", task.type(), ": ", n, " items make no full batch of ",
+            cfg.batch_size, " with drop_last");
+  const int64_t total_steps = static_cast<int64_t>(cfg.epochs) * nb;
+
+  std::ofstream metrics(metrics_path(run_dir), std::ios::app);
+  M2C_CHECK(metrics.good(), "cannot open '", metrics_path(run_dir), "' for writing");
+
+  auto save = [&](int64_t epoch, int64_t batch) {
+    ts.epoch = epoch;
+    ts.extra = task.save_state();
+    ts.extra[kBatchKey] = i64_scalar(batch);
+    optim::save_checkpoint(ck, params, &opt, ts, config);
+  };
+
+  LoopResult res;
+  int64_t step = ts.step;
+  const int64_t steps_left_total =
+      cfg.max_steps > 0 ? std::min(total_steps, cfg.max_steps) - step : total_steps - step;
+  Progress bar(str_cat("train ", task.type()), std::max<int64_t>(steps_left_total, 0));
+  const int64_t step0 = step;
+  double t_log = now_s();
+  int64_t items_since_log = 0;
+  LossTerms last_terms;
+
+  for (int64_t epoch = ts.epoch; epoch < cfg.epochs; ++epoch) {
+    const std::vector<int64_t> order = epoch_order(n, cfg.sampler, cfg.seed, epoch);
+    for (int64_t b = batch_in_epoch; b < nb; ++b) {
+      if (cfg.max_steps > 0 && step >= cfg.max_steps) {
+        ts.step = step;
+        save(epoch, b);
+        bar.finish(str_cat("stopped at step ", step, " (max_steps)"));
+        res.steps = step;
+        res.epoch = epoch;
+        res.stopped_early = true;
+        res.seconds = now_s() - t_start;
+        return res;
+      }
+      const int64_t lo = b * cfg.batch_size, hi = std::min<int64_t>(n, lo + cfg.batch_size);
+      std::span<const int64_t> idx(order.data() + lo, static_cast<size_t>(hi - lo));
+      const double lr = lr_at(cfg, epoch, step);
+      opt.set_lr(lr);
+      opt.zero_grad();
+      const StepInfo info{step, total_steps, epoch};
+      StepOutput out = task.train_step(idx, info, model_rng);
+      const double loss = out.loss.item();
+      M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": loss is ", loss, " at step ", step,
+                " (epoch ", epoch + 1, "); lower train.optim.lr or check the data");
+      out.loss.backward();
+      const double gn = cfg.grad_clip > 0 ? optim::clip_grad_norm(opt.params(), cfg.grad_clip)
+                                          : optim::grad_norm(opt.params());
+      opt.step();
+      task.after_step(info);
+      ++step;
+      items_since_log += hi - lo;
+      last_terms.clear();
+      last_terms.push_back({"loss", loss});
+      for (auto& t : out.terms)
+        if (t.first != "loss") last_terms.push_back(t);
+      res.last_loss = loss;
+      if (step % cfg.log_every == 0) {
+        const double t = now_s();
+        io::Json j;
+        j["step"] = step;
+        j["epoch"] = epoch + 1;
+        for (auto& [k, v] : last_terms) j[k] = v;
+        j["lr"] = lr;
+        j["grad_norm"] = gn;
+        j["items_per_s"] = items_since_log / std::max(t - t_log, 1e-9);
+        metrics << j.dump() << "\n";
+        metrics.flush();
+        t_log = t;
+        items_since_log = 0;
+      }
+      bar.update(step - step0, str_cat("ep ", epoch + 1, "/", cfg.epochs, " ", format_status(last_terms)));
+    }
+    batch_in_epoch = 0;
+    const int64_t done = epoch + 1;
+    ts.step = step;
+    if (cfg.val_every > 0 && done % cfg.val_every == 0 && task.val_size() > 0) {
+      const int64_t nv = task.val_size();
+      const std::vector<int64_t> vorder = epoch_order(nv, "sequential", cfg.seed, 0);
+      int64_t nvb = batches_per_epoch(nv, cfg.batch_size, false);
+      if (cfg.val_batches > 0) nvb = std::min<int64_t>(nvb, cfg.val_batches);
+      Rng vrng(mix64(static_cast<uint64_t>(cfg.seed) ^ 0x76616c0000000000ull));
+      std::map<std::string, double> acc;
+      std::vector<std::string> keys;
+      int64_t items = 0;
+      for (int64_t b = 0; b < nvb; ++b) {
+        const int64_t lo = b * cfg.batch_size, hi = std::min<int64_t>(nv, lo + cfg.batch_size);
+        LossTerms t = task.val_step(std::span<const int64_t>(vorder.data() + lo, hi - lo), vrng);
+        for (auto& [k, v] : t) {
+          if (!acc.count(k)) keys.push_back(k);
+          acc[k] += v * static_cast<double>(hi - lo);
+        }
+        items += hi - lo;
+      }
+      io::Json j;
+      j["step"] = step;
+      j["epoch"] = done;
+      j["split"] = "val";
+      for (const auto& k : keys) j["val_" + k] = acc[k] / static_cast<double>(items);
+      for (auto& [k, v] : task.epoch_stats()) j[k] = v;
+      if (acc.count("loss")) res.last_val_loss = acc["loss"] / static_cast<double>(items);
+      metrics << j.dump() << "\n";
+      metrics.flush();
+      log_debug("epoch ", done, " val loss ", res.last_val_loss);
+    }
+    if (done % cfg.checkpoint_every == 0 || done == cfg.epochs ||
+        (cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1))) {
+      save(done, 0);
+      if (cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1)) {
+        const auto bytes = io::read_file(ck);
+        io::atomic_write(epoch_checkpoint_path(run_dir, done), bytes);
+      }
+    }
+  }
+  bar.finish(format_status(last_terms));
+  res.steps = step;
+  res.epoch = cfg.epochs;
+  res.seconds = now_s() - t_start;
+  return res;
+}
+
+}  // namespace m2c::train
