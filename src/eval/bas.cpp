@@ -221,7 +221,7 @@ io::NdArray load_music(const std::string& path) {
     }
     return io::make_f64({T, C}, v.data());
   }
-  return io::parse_npy(read_bytes(path), path);
+  return io::parse_npy(io::read_file(path), path);
 }
 
 }  // namespace m2c::eval

@@ -69,7 +69,7 @@ FeatureCache::FeatureCache(std::string dir) : dir_(std::move(dir)) {
   if (!io::file_exists(path_)) return;
   std::vector<uint8_t> b;
   try {
-    b = read_bytes(path_);
+    b = io::read_file(path_);
   } catch (const Error& e) {
     load_note_ = e.what();
     return;

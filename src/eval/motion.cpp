@@ -13,6 +13,7 @@
 #include <filesystem>
 
 #include "m2c/base/error.h"
+#include "m2c/io/file.h"
 #include "m2c/io/npy.h"
 #include "m2c/io/pickle.h"
 
@@ -101,7 +102,7 @@ Motion parse_motion(std::span<const uint8_t> bytes, const std::string& name) {
   return motion_from_array(io::parse_npy(bytes, name), name);
 }
 
-Motion load_motion(const std::string& path) { return parse_motion(read_bytes(path), path); }
+Motion load_motion(const std::string& path) { return parse_motion(io::read_file(path), path); }
 
 std::string motion_stem(const std::string& path) {
   std::string base = fs::path(path).filename().string();
@@ -127,34 +128,6 @@ std::vector<std::string> list_npy_files(const std::string& dir, const std::strin
   M2C_CHECK(!ec, "cannot list ", what, " folder '", dir, "': ", ec.message());
   M2C_CHECK(!out.empty(), what, " folder '", dir, "' holds no *.npy files");
   std::sort(out.begin(), out.end());
-  return out;
-}
-
-std::vector<uint8_t> read_bytes(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) {
-    throw Error(str_cat("cannot open '", path, "': ", std::strerror(errno)),
-                "check that the path exists and is readable");
-  }
-  struct stat st {};
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd);
-    M2C_FAIL("'", path, "' is not a regular file");
-  }
-  std::vector<uint8_t> out(static_cast<size_t>(st.st_size));
-  size_t off = 0;
-  while (off < out.size()) {
-    const ssize_t r = ::read(fd, out.data() + off, out.size() - off);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) {
-      const int e = errno;
-      ::close(fd);
-      M2C_FAIL("read error on '", path,
-               "': ", r == 0 ? "file shrank while reading" : std::strerror(e));
-    }
-    off += static_cast<size_t>(r);
-  }
-  ::close(fd);
   return out;
 }
 

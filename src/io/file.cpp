@@ -15,15 +15,30 @@
 namespace m2c::io {
 
 std::vector<uint8_t> read_file(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
     throw Error(str_cat("cannot open '", path, "': ", std::strerror(errno)),
                 "check that the path exists and is readable");
   }
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw Error(str_cat("'", path, "' is a directory"));
-  std::vector<uint8_t> out((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-  if (f.bad()) throw Error(str_cat("read error on '", path, "'"));
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    M2C_FAIL("'", path, "' is not a regular file");
+  }
+  std::vector<uint8_t> out(static_cast<size_t>(st.st_size));
+  size_t off = 0;
+  while (off < out.size()) {
+    const ssize_t r = ::read(fd, out.data() + off, out.size() - off);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) {
+      const int e = errno;
+      ::close(fd);
+      M2C_FAIL("read error on '", path,
+               "': ", r == 0 ? "file shrank while reading" : std::strerror(e));
+    }
+    off += static_cast<size_t>(r);
+  }
+  ::close(fd);
   return out;
 }
 

@@ -62,10 +62,13 @@ struct HeaderParser {
 
 }  // namespace
 
-NdArray parse_npy(std::span<const uint8_t> b, const std::string& name) {
+bool has_npy_magic(std::span<const uint8_t> b) {
   static const uint8_t kMagic[6] = {0x93, 'N', 'U', 'M', 'P', 'Y'};
-  M2C_CHECK(b.size() >= 10 && std::memcmp(b.data(), kMagic, 6) == 0, "'", name,
-            "': not a .npy file (bad magic)");
+  return b.size() >= 6 && std::memcmp(b.data(), kMagic, 6) == 0;
+}
+
+NpyHeader split_npy_header(std::span<const uint8_t> b, const std::string& name) {
+  M2C_CHECK(b.size() >= 10 && has_npy_magic(b), "'", name, "': not a .npy file (bad magic)");
   const int major = b[6];
   M2C_CHECK(major >= 1 && major <= 3, "'", name, "': unsupported .npy version ", major, ".", int(b[7]));
   size_t hlen, pos;
@@ -79,8 +82,13 @@ NdArray parse_npy(std::span<const uint8_t> b, const std::string& name) {
   }
   M2C_CHECK(hlen <= b.size() - pos, "'", name, "': truncated .npy header (", hlen,
             " header bytes announced, ", b.size() - pos, " present)");
-  const std::string header(reinterpret_cast<const char*>(b.data() + pos), hlen);
-  pos += hlen;
+  return {std::string(reinterpret_cast<const char*>(b.data() + pos), hlen), pos + hlen};
+}
+
+NdArray parse_npy(std::span<const uint8_t> b, const std::string& name) {
+  const NpyHeader nh = split_npy_header(b, name);
+  const std::string& header = nh.dict;
+  size_t pos = nh.data_offset;
 
   HeaderParser p{header, name};
   std::string descr;

@@ -6,6 +6,7 @@
 // STOP with a depth bound (also catches self-referencing containers) and an output byte budget
 // (shared references are expanded into copies).
 #include "m2c/io/pickle.h"
+#include "m2c/io/npy.h"
 
 #include <algorithm>
 #include <cstring>
@@ -858,32 +859,17 @@ class Unpickler {
 
 // The pickle payload of an .npy file with dtype '|O' (np.save of a Python object).
 std::span<const uint8_t> npy_object_payload(std::span<const uint8_t> b, const std::string& name) {
-  M2C_CHECK(b.size() >= 10, "'", name, "': truncated .npy header");
-  const int major = b[6];
-  M2C_CHECK(major >= 1 && major <= 3, "'", name, "': unsupported .npy version ", major);
-  size_t hlen, pos;
-  if (major == 1) {
-    hlen = b[8] | (size_t(b[9]) << 8);
-    pos = 10;
-  } else {
-    M2C_CHECK(b.size() >= 12, "'", name, "': truncated .npy header");
-    hlen = b[8] | (size_t(b[9]) << 8) | (size_t(b[10]) << 16) | (size_t(b[11]) << 24);
-    pos = 12;
-  }
-  M2C_CHECK(hlen <= b.size() - pos, "'", name, "': truncated .npy header");
-  const std::string header(reinterpret_cast<const char*>(b.data() + pos), hlen);
-  M2C_CHECK(header.find("'descr': '|O'") != std::string::npos, "'", name,
+  const NpyHeader h = split_npy_header(b, name);
+  M2C_CHECK(h.dict.find("'descr': '|O'") != std::string::npos, "'", name,
             "': .npy file does not hold a pickled object (dtype is not '|O'); use read_npy");
-  return b.subspan(pos + hlen);
+  return b.subspan(h.data_offset);
 }
 
 }  // namespace
 
 PyValue load_pickle(std::span<const uint8_t> bytes, const std::string& name,
                     const PickleLimits& limits) {
-  static const uint8_t kNpyMagic[6] = {0x93, 'N', 'U', 'M', 'P', 'Y'};
-  if (bytes.size() >= 6 && std::memcmp(bytes.data(), kNpyMagic, 6) == 0)
-    bytes = npy_object_payload(bytes, name);
+  if (has_npy_magic(bytes)) bytes = npy_object_payload(bytes, name);
   M2C_CHECK(!bytes.empty(), "'", name, "': pickle: empty input");
   Unpickler u(bytes, name, limits);
   return u.run();

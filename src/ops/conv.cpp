@@ -1,9 +1,11 @@
 // conv1d and conv_transpose1d (NCT layout, PyTorch semantics) through im2col + GEMM.
 //   conv1d:            out[n] (Cout, To) = W (Cout, Cin K) @ col(x[n]) (Cin K, To) + b
 //   conv_transpose1d:  out[n] (Cout, To) = col2im(W^T (Cout K, Cin) @ x[n] (Cin, T)) + b
-// where col(src)[(c, k), t] = src[c, t s - p + k d] (0 outside). Weight gradients stack G samples
-// along the GEMM's inner dimension (G from the shape only) and sum groups in order; input
-// gradients run in parallel over samples. Results do not depend on the thread count.
+// where col(src)[(c, k), t] = src[c, t s - p + k d] (0 outside). Forward and input-gradient GEMMs
+// put a group of samples side by side along the GEMM's columns (one GEMM per group, so short
+// sequences still make large GEMMs); weight gradients stack G samples along the GEMM's inner
+// dimension and sum groups in order. Group sizes come from the shape only, and every GEMM runs
+// over a thread-independent block grid, so results do not depend on the thread count.
 #include <algorithm>
 #include <cstring>
 
@@ -17,7 +19,6 @@ namespace {
 
 using namespace detail;
 using tensor::gemm;
-using tensor::gemm_serial;
 
 struct Geom {
   int64_t N, Cin, Cout, K, T, To;  // T: input length, To: output length
@@ -92,44 +93,65 @@ int64_t group_size(int64_t N, int64_t len) {
                              std::max<int64_t>(N, 1));
 }
 
-// Whether per-sample GEMMs run in parallel over samples (serial GEMMs) or in sequence (parallel
-// GEMMs). Depends on the batch size only.
-bool per_sample_parallel(int64_t N) { return N >= 4; }
-
-// For n < N: fn(n, scratch) with a scratch buffer of `scratch_len` floats per thread.
-// `work` (flops) only decides whether threads are used, not how the sums are formed.
-template <class F>
-void for_samples(int64_t N, int64_t scratch_len, double work, F fn) {
-  const bool par = per_sample_parallel(N);
-  const int nt = par ? std::max(1, num_threads()) : 1;
-  Tensor scratch = Tensor::empty(Shape{nt, std::max<int64_t>(scratch_len, 1)});
-  if (par) {
-    M2C_PARALLEL_FOR_IF(work >= 4.0e6)
-    for (int64_t n = 0; n < N; ++n) fn(n, scratch.data() + thread_index() * scratch.dim(1), true);
-  } else {
-    for (int64_t n = 0; n < N; ++n) fn(n, scratch.data(), false);
-  }
+// Samples batched into one forward / input-gradient GEMM: enough that the GEMM has >= 1024
+// columns (short T: one GEMM over many samples instead of one small GEMM each), at most 4 M
+// floats of column buffer (`rows` rows of `len` per sample), groups balanced. Shape only.
+int64_t batch_group(int64_t N, int64_t len, int64_t rows) {
+  len = std::max<int64_t>(len, 1);
+  int64_t G = std::clamp<int64_t>((1024 + len - 1) / len, 1, std::max<int64_t>(N, 1));
+  G = std::min(G, std::max<int64_t>(1, (int64_t{1} << 22) / std::max<int64_t>(1, rows * len)));
+  const int64_t ng = (N + G - 1) / G;
+  return (N + ng - 1) / ng;
 }
 
-void gemm_any(bool serial, bool ta, bool tb, int64_t M, int64_t N, int64_t K, const float* A,
-              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-  if (serial)
-    gemm_serial(ta, tb, M, N, K, 1.f, A, lda, B, ldb, beta, C, ldc);
-  else
-    gemm(ta, tb, M, N, K, 1.f, A, lda, B, ldb, beta, C, ldc);
+// dst (C, ld) [c, j T + t] = src (N, C, T) [n0 + j, c, t] for j < gn.
+void gather_samples(const float* src, int64_t n0, int64_t gn, int64_t C, int64_t T, float* dst,
+                    int64_t ld) {
+  M2C_PARALLEL_FOR_IF(gn > 1 && gn * C * T >= kParallelElems)
+  for (int64_t j = 0; j < gn; ++j)
+    for (int64_t c = 0; c < C; ++c)
+      std::memcpy(dst + c * ld + j * T, src + ((n0 + j) * C + c) * T, sizeof(float) * T);
+}
+
+// dst (N, C, T) [n0 + j, c, t] (= or +=) src (C, ld) [c, j T + t] for j < gn.
+void scatter_samples(const float* src, int64_t ld, int64_t n0, int64_t gn, int64_t C, int64_t T,
+                     bool accumulate, float* dst) {
+  M2C_PARALLEL_FOR_IF(gn > 1 && gn * C * T >= kParallelElems)
+  for (int64_t j = 0; j < gn; ++j)
+    for (int64_t c = 0; c < C; ++c) {
+      const float* s = src + c * ld + j * T;
+      float* d = dst + ((n0 + j) * C + c) * T;
+      if (accumulate)
+        for (int64_t t = 0; t < T; ++t) d[t] += s[t];
+      else
+        std::memcpy(d, s, sizeof(float) * T);
+    }
 }
 
 // ---- conv1d kernels ----
+// Forward and input gradient: samples in groups of G (batch_group) side by side along the GEMM's
+// columns, L = G To. GEMM rows sum in the same order for any G, so grouping changes no bits.
 
 // y (N, Cout, To) = conv(x (N, Cin, T), w (Cout, Cin, K)).
 void conv1d_forward(const float* x, const float* w, const Geom& g, float* y) {
   const int64_t CK = g.Cin * g.K;
-  for_samples(g.N, CK * g.To, 2.0 * g.N * CK * g.To * g.Cout,
-              [&](int64_t n, float* col, bool serial) {
-                im2col(x + n * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To, col, g.To);
-                gemm_any(serial, false, false, g.Cout, g.To, CK, w, CK, col, g.To, 0.f,
-                         y + n * g.Cout * g.To, g.To);
-              });
+  const int64_t G = batch_group(g.N, g.To, CK + g.Cout), L = G * g.To;
+  Tensor col = Tensor::empty(Shape{CK, L});
+  Tensor yG = G > 1 ? Tensor::empty(Shape{g.Cout, L}) : Tensor();
+  for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+    const int64_t gn = std::min(G, g.N - n0);
+    M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+    for (int64_t j = 0; j < gn; ++j)
+      im2col(x + (n0 + j) * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
+             col.data() + j * g.To, L);
+    if (G == 1) {
+      gemm(false, false, g.Cout, g.To, CK, 1.f, w, CK, col.data(), L, 0.f, y + n0 * g.Cout * g.To,
+           g.To);
+    } else {
+      gemm(false, false, g.Cout, gn * g.To, CK, 1.f, w, CK, col.data(), L, 0.f, yG.data(), L);
+      scatter_samples(yG.data(), L, n0, gn, g.Cout, g.To, false, y);
+    }
+  }
 }
 
 // dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
@@ -137,12 +159,22 @@ void conv1d_backward(const float* dy, const float* x, const float* w, const Geom
                      float* dw) {
   const int64_t CK = g.Cin * g.K;
   if (dx) {
-    for_samples(
-        g.N, CK * g.To, 2.0 * g.N * CK * g.To * g.Cout, [&](int64_t n, float* dcol, bool serial) {
-          gemm_any(serial, true, false, CK, g.To, g.Cout, w, CK, dy + n * g.Cout * g.To, g.To, 0.f,
-                   dcol, g.To);
-          col2im_add(dcol, g.To, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To, dx + n * g.Cin * g.T);
-        });
+    const int64_t G = batch_group(g.N, g.To, CK + g.Cout), L = G * g.To;
+    Tensor dcol = Tensor::empty(Shape{CK, L});
+    Tensor dyG = G > 1 ? Tensor::empty(Shape{g.Cout, L}) : Tensor();
+    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+      const int64_t gn = std::min(G, g.N - n0);
+      const float* dyp = dy + n0 * g.Cout * g.To;
+      if (G > 1) {
+        gather_samples(dy, n0, gn, g.Cout, g.To, dyG.data(), L);
+        dyp = dyG.data();
+      }
+      gemm(true, false, CK, gn * g.To, g.Cout, 1.f, w, CK, dyp, L, 0.f, dcol.data(), L);
+      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+      for (int64_t j = 0; j < gn; ++j)
+        col2im_add(dcol.data() + j * g.To, L, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
+                   dx + (n0 + j) * g.Cin * g.T);
+    }
   }
   if (dw) {
     const int64_t G = group_size(g.N, g.To);
@@ -151,13 +183,10 @@ void conv1d_backward(const float* dy, const float* x, const float* w, const Geom
     for (int64_t n0 = 0; n0 < g.N; n0 += G) {
       const int64_t gn = std::min(G, g.N - n0);
       M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j) {
+      for (int64_t j = 0; j < gn; ++j)
         im2col(x + (n0 + j) * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
                colG.data() + j * g.To, L);
-        for (int64_t c = 0; c < g.Cout; ++c)
-          std::memcpy(dyG.data() + c * L + j * g.To, dy + ((n0 + j) * g.Cout + c) * g.To,
-                      sizeof(float) * g.To);
-      }
+      gather_samples(dy, n0, gn, g.Cout, g.To, dyG.data(), L);
       gemm(false, true, g.Cout, CK, gn * g.To, 1.f, dyG.data(), L, colG.data(), L, 1.f, dw, CK);
     }
   }
@@ -168,12 +197,24 @@ void conv1d_backward(const float* dy, const float* x, const float* w, const Geom
 // y (N, Cout, To) = convT(x (N, Cin, T), w (Cin, Cout, K)).
 void conv_transpose1d_forward(const float* x, const float* w, const Geom& g, float* y) {
   const int64_t CK = g.Cout * g.K;
-  for_samples(g.N, CK * g.T, 2.0 * g.N * CK * g.T * g.Cin, [&](int64_t n, float* col, bool serial) {
-    gemm_any(serial, true, false, CK, g.T, g.Cin, w, CK, x + n * g.Cin * g.T, g.T, 0.f, col, g.T);
-    float* yn = y + n * g.Cout * g.To;
-    std::memset(yn, 0, sizeof(float) * g.Cout * g.To);
-    col2im_add(col, g.T, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, yn);
-  });
+  const int64_t G = batch_group(g.N, g.T, CK + g.Cin), L = G * g.T;
+  Tensor col = Tensor::empty(Shape{CK, L});
+  Tensor xG = G > 1 ? Tensor::empty(Shape{g.Cin, L}) : Tensor();
+  for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+    const int64_t gn = std::min(G, g.N - n0);
+    const float* xp = x + n0 * g.Cin * g.T;
+    if (G > 1) {
+      gather_samples(x, n0, gn, g.Cin, g.T, xG.data(), L);
+      xp = xG.data();
+    }
+    gemm(true, false, CK, gn * g.T, g.Cin, 1.f, w, CK, xp, L, 0.f, col.data(), L);
+    M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+    for (int64_t j = 0; j < gn; ++j) {
+      float* yn = y + (n0 + j) * g.Cout * g.To;
+      std::memset(yn, 0, sizeof(float) * g.Cout * g.To);
+      col2im_add(col.data() + j * g.T, L, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, yn);
+    }
+  }
 }
 
 // dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
@@ -181,12 +222,23 @@ void conv_transpose1d_backward(const float* dy, const float* x, const float* w, 
                                float* dx, float* dw) {
   const int64_t CK = g.Cout * g.K;
   if (dx) {
-    for_samples(g.N, CK * g.T, 2.0 * g.N * CK * g.T * g.Cin,
-                [&](int64_t n, float* col, bool serial) {
-                  im2col(dy + n * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, col, g.T);
-                  gemm_any(serial, false, false, g.Cin, g.T, CK, w, CK, col, g.T, 1.f,
-                           dx + n * g.Cin * g.T, g.T);
-                });
+    const int64_t G = batch_group(g.N, g.T, CK + g.Cin), L = G * g.T;
+    Tensor col = Tensor::empty(Shape{CK, L});
+    Tensor dxG = G > 1 ? Tensor::empty(Shape{g.Cin, L}) : Tensor();
+    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+      const int64_t gn = std::min(G, g.N - n0);
+      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+      for (int64_t j = 0; j < gn; ++j)
+        im2col(dy + (n0 + j) * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T,
+               col.data() + j * g.T, L);
+      if (G == 1) {
+        gemm(false, false, g.Cin, g.T, CK, 1.f, w, CK, col.data(), L, 1.f, dx + n0 * g.Cin * g.T,
+             g.T);
+      } else {
+        gemm(false, false, g.Cin, gn * g.T, CK, 1.f, w, CK, col.data(), L, 0.f, dxG.data(), L);
+        scatter_samples(dxG.data(), L, n0, gn, g.Cin, g.T, true, dx);
+      }
+    }
   }
   if (dw) {
     const int64_t G = group_size(g.N, g.T);
@@ -195,13 +247,10 @@ void conv_transpose1d_backward(const float* dy, const float* x, const float* w, 
     for (int64_t n0 = 0; n0 < g.N; n0 += G) {
       const int64_t gn = std::min(G, g.N - n0);
       M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j) {
+      for (int64_t j = 0; j < gn; ++j)
         im2col(dy + (n0 + j) * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T,
                colG.data() + j * g.T, L);
-        for (int64_t c = 0; c < g.Cin; ++c)
-          std::memcpy(xG.data() + c * L + j * g.T, x + ((n0 + j) * g.Cin + c) * g.T,
-                      sizeof(float) * g.T);
-      }
+      gather_samples(x, n0, gn, g.Cin, g.T, xG.data(), L);
       gemm(false, true, g.Cin, CK, gn * g.T, 1.f, xG.data(), L, colG.data(), L, 1.f, dw, CK);
     }
   }

@@ -223,11 +223,26 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       const StepInfo info{step, total_steps, epoch};
       StepOutput out = task.train_step(idx, info, model_rng);
       const double loss = out.loss.item();
-      M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": loss is ", loss, " at step ", step,
-                " (epoch ", epoch + 1, "); lower train.optim.lr or check the data");
+      M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": non-finite loss ", loss, " at step ", step,
+                " (epoch ", epoch + 1, "), first non-finite tensor 'loss'; stopped without saving (the "
+                "last good checkpoint is kept): lower train.optim.lr or check the data");
       out.loss.backward();
       const double gn = cfg.grad_clip > 0 ? optim::clip_grad_norm(opt.params(), cfg.grad_clip)
                                           : optim::grad_norm(opt.params());
+      if (!std::isfinite(gn)) {  // non-finite gradient guard (before the step touches any weight)
+        for (const auto& p : opt.params()) {
+          const tensor::Tensor& g = p.var.grad();
+          if (!g.defined()) continue;
+          const float* d = g.data();
+          for (int64_t i = 0; i < g.numel(); ++i)
+            M2C_CHECK(std::isfinite(d[i]), "train ", task.type(), ": non-finite gradient ", d[i],
+                      " at step ", step, " (epoch ", epoch + 1, "), first non-finite tensor 'grad of ",
+                      p.name, "' at flat index ", i, "; stopped without saving (the last good "
+                      "checkpoint is kept): lower train.optim.lr, set train.grad_clip or check the data");
+        }
+        M2C_FAIL("train ", task.type(), ": gradient norm is ", gn, " at step ", step,
+                 "; stopped without saving");
+      }
       opt.step();
       task.after_step(info);
       ++step;

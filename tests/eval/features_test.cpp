@@ -1,5 +1,6 @@
 // Kinetic and manual features against Bailando's own outputs on the reference fixture
 // (../shared/reference/metrics/features), plus the motion reader's validation.
+#include "m2c/io/file.h"
 #include "m2c/eval/features.h"
 
 #include <gtest/gtest.h>
@@ -169,7 +170,7 @@ TEST(EvalMotion, RejectsBadInput) {
 TEST(EvalMotion, ReadsBailandoPklNpy) {
   for (int i = 0; i < 3; ++i) {
     const std::string path = reference_file(str_cat("pickles/bailando_gen_", i, ".pkl.npy"));
-    const auto bytes = read_bytes(path);
+    const auto bytes = io::read_file(path);
     EXPECT_TRUE(npy_is_object(bytes));
     const Motion m = parse_motion(bytes, path);
     const io::NdArray want = io::read_npy(
@@ -178,7 +179,7 @@ TEST(EvalMotion, ReadsBailandoPklNpy) {
     EXPECT_EQ(m.f32, want.to_f32());
     EXPECT_EQ(motion_stem(path), str_cat("bailando_gen_", i));
   }
-  EXPECT_FALSE(npy_is_object(read_bytes(reference_file("metrics/gt/gt_001_groove.npy"))));
+  EXPECT_FALSE(npy_is_object(io::read_file(reference_file("metrics/gt/gt_001_groove.npy"))));
   EXPECT_EQ(motion_stem("/a/b/seq.npy"), "seq");
 }
 

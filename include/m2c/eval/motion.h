@@ -47,7 +47,7 @@ std::string motion_stem(const std::string& path);
 std::vector<std::string> list_npy_files(const std::string& dir, const std::string& what);
 
 // Fast whole-file read (POSIX read into a sized buffer).
-std::vector<uint8_t> read_bytes(const std::string& path);
+
 
 // A read-only memory map of a whole file (no copy: the GT pass hashes 1,363 files per run).
 class MappedFile {

@@ -11,6 +11,15 @@
 
 namespace m2c::io {
 
+// The header dict text of an .npy file and the offset of its data; checks the magic, version
+// and lengths (shared by parse_npy and the pickle reader's object-array path).
+struct NpyHeader {
+  std::string dict;
+  size_t data_offset = 0;
+};
+bool has_npy_magic(std::span<const uint8_t> bytes);
+NpyHeader split_npy_header(std::span<const uint8_t> bytes, const std::string& name);
+
 // `name` is used in error messages ("'<name>': truncated .npy data ...").
 NdArray parse_npy(std::span<const uint8_t> bytes, const std::string& name);
 NdArray read_npy(const std::string& path);

@@ -1,0 +1,108 @@
+// The pipelines a researcher runs (DESIGN §2, issue 6):
+//   run_demo:   synthetic corpus -> prepare -> pose VQ-VAE stage 1 -> stage 2 -> M2C -> SM-GPT ->
+//               generate the test songs -> evaluate (+ GT / random-codes / mismatched-GT rows)
+//               -> report.md, SVG figures, viewer.html. Every stage is resumable (report.h).
+//   run_ablate: the variants of a table (three switches m2c, new_norm, res_sampling) over N
+//               seeds, sharing the pose VQ-VAE and M2C runs, -> <name>.md / <name>.csv.
+// Shared steps (training a stage, generating a split, evaluating a folder) are exposed too.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "m2c/data/synth.h"
+#include "m2c/eval/evaluate.h"
+#include "m2c/io/config.h"
+#include "m2c/pipeline/report.h"
+
+namespace m2c::pipeline {
+
+// configs/<x> relative to the working directory, else to the source tree (M2C_SOURCE_DIR).
+std::string resolve_config_path(const std::string& path);
+
+// One training stage: `m2c train --config config --set overrides... --out run_dir`, skipped when
+// its marker (run_dir/stage.json) says done with the same key. Resumes a killed run whose
+// config.json matches. Returns the stage key (digest of the resolved config + upstream key).
+struct TrainStage {
+  std::string name, config, run_dir;
+  std::vector<std::string> overrides;
+};
+std::string run_train_stage(const TrainStage& s, const std::string& upstream_key, bool* reused = nullptr);
+
+// Generates a dance for every sequence of `split` of the cache with the smgpt run (seeded by the
+// GT's first codes) into out_dir/<seq>.npy ((T, 24, 3) float32). Skipped when done (marker).
+std::vector<std::string> generate_split(const std::string& smgpt_run, const std::string& cache_dir,
+                                        const std::string& split, const std::string& out_dir, uint64_t seed,
+                                        const std::string& upstream_key);
+
+// The evaluator's folders for a cache: eval_dir/gt (the GT set "gt" as symlinks) and
+// eval_dir/music60 (<seq>.npy -> the 60 fps feature of its song for every sequence of the cache).
+struct EvalDirs {
+  std::string gt, music;
+};
+EvalDirs make_eval_dirs(const std::string& cache_dir, const std::string& eval_dir);
+MetricSet evaluate_pred_dir(const std::string& pred_dir, const EvalDirs& d);
+
+struct DemoConfig {
+  data::SynthConfig synth;
+  int64_t synth_seed = 0;
+  std::string config_dir = "configs/tiny";
+  int epochs_pose = 0, epochs_root = 0, epochs_m2c = 0, epochs_gpt = 0;  // 0: the config's
+  int64_t gen_seed = 0;
+  int viewer_clips = 8;
+  int viewer_fps = 30;
+  int threads = 0;  // 0: OMP default
+  template <class V>
+  void fields(V& v) {
+    v(synth, "synth", "", "the synthetic corpus (m2c synth keys)");
+    v(synth_seed, "synth_seed", "[0,inf)", "seed of the synthetic corpus");
+    v(config_dir, "config_dir", "", "folder of pose_vqvae.json, pose_vqvae_root.json, m2c.json, smgpt.json");
+    v(epochs_pose, "epochs_pose", "[0,inf)", "pose VQ-VAE stage 1 epochs (0: the config's)");
+    v(epochs_root, "epochs_root", "[0,inf)", "pose VQ-VAE stage 2 epochs (0: the config's)");
+    v(epochs_m2c, "epochs_m2c", "[0,inf)", "M2C epochs (0: the config's)");
+    v(epochs_gpt, "epochs_gpt", "[0,inf)", "SM-GPT epochs (0: the config's)");
+    v(gen_seed, "gen_seed", "[0,inf)", "seed of generation (residual sampling) and the random-codes row");
+    v(viewer_clips, "viewer_clips", "[1,inf)", "generated dances shown in viewer.html");
+    v(viewer_fps, "viewer_fps", "{10,12,15,20,30,60}", "frame rate of the viewer's joints");
+    v(threads, "threads", "[0,inf)", "OpenMP threads (0: default)");
+  }
+};
+
+struct DemoResult {
+  MetricSet model, gt, random, mismatched;
+  double seconds = 0;
+  std::string report_path;
+};
+DemoResult run_demo(const std::string& out_dir, const DemoConfig& cfg);
+
+// One row of an ablation table.
+struct AblationVariant {
+  std::string name;
+  bool m2c = true, new_norm = false, res_sampling = true;
+  double paper_fid_k = NAN, paper_fid_g = NAN, paper_div_k = NAN, paper_div_g = NAN;
+};
+struct AblationConfig {
+  std::string name = "table3";
+  std::string config_dir = "configs/tiny";
+  std::vector<int64_t> seeds = {0, 1, 2};
+  std::vector<AblationVariant> variants;
+  std::vector<std::string> gpt_set;  // extra overrides for every SM-GPT run
+};
+// {"name", "config_dir", "seeds" or "n_seeds", "gpt_set": [...], "variants": [{"name", "m2c",
+//  "new_norm", "res_sampling", "paper": {"fid_k", "fid_g", "div_k", "div_g"}}]}; strict keys.
+AblationConfig ablation_config_from_json(const io::Json& j, const std::string& what);
+
+struct AblationRow {
+  AblationVariant v;
+  MeanStd fid_k, fid_g, div_k, div_g, bas;
+  std::vector<std::string> failures;  // "seed 1: <error>"
+};
+// Writes out_dir/<name>.md and .csv from the rows (also used by the tests).
+void write_ablation_tables(const std::string& out_dir, const AblationConfig& c,
+                           const std::vector<AblationRow>& rows, const std::string& note);
+// cache_dir empty: the demo's synthetic corpus is made under out_dir/data.
+std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& cache_dir,
+                                    const std::string& out_dir);
+
+}  // namespace m2c::pipeline
