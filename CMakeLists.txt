@@ -150,7 +150,7 @@ if(M2C_BUILD_TESTS)
       endforeach()
       target_link_libraries(test_${layer}_slow PRIVATE m2c_testutil GTest::gtest_main)
       gtest_discover_tests(test_${layer}_slow DISCOVERY_TIMEOUT 60
-        PROPERTIES LABELS "${layer};slow" ENVIRONMENT "M2C_BUILD_DIR=${PROJECT_BINARY_DIR}")
+        PROPERTIES LABELS slow ENVIRONMENT "M2C_BUILD_DIR=${PROJECT_BINARY_DIR}")
     endif()
   endforeach()
   # Tests that drive the m2c executable (tests/cli/*_test.cpp) link the whole core.

@@ -23,7 +23,7 @@ int bench_gemm(const std::vector<std::string>& argv) {
       .option("reps", "R", "timed repetitions (0 = about 1 s worth)", false, "0")
       .flag("ta", "A is given transposed (K, M)")
       .flag("tb", "B is given transposed (N, K)")
-      .flag("serial", "time gemm_serial (one Eigen call, no block grid) instead");
+      .flag("serial", "time gemm_serial (the calling thread only) instead");
   if (!args.parse(argv)) {
     std::printf("%s", args.usage().c_str());
     return 0;

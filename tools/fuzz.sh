@@ -7,10 +7,10 @@
 #   tools/fuzz.sh npy 600             build, run fuzz_npy for 600 s
 #   tools/fuzz.sh all 600             every target in turn, 600 s each
 #   tools/fuzz.sh build               only build
-#   M2C_FUZZ_RUNS=1000000 tools/fuzz.sh pickle   run exactly 10^6 executions instead of a time
+#   M2C_FUZZ_RUNS=1000000 tools/fuzz.sh all 600  each target: 10^6 executions or 600 s, whichever first
 #
-# Targets: npy pickle safetensors json_config audio. One job at a time (-jobs=1 -workers=1; the
-# machine is shared). The growing corpus is kept in build-fuzz/corpus/<target> (reused on the next
+# Targets: npy pickle safetensors json_config audio. One fuzzing process at a time, no -jobs/-fork
+# (the machine is shared). The growing corpus is kept in build-fuzz/corpus/<target> (reused on the next
 # run); crashes/leaks/timeouts land in build-fuzz/artifacts/<target>/ and the script exits 1.
 # The last line of each run's log (build-fuzz/logs/<target>.log) gives the execution count.
 set -euo pipefail
@@ -43,13 +43,22 @@ extra_libs() {
   esac
 }
 
-compile_obj() {  # src -> obj path (rebuilt when the source or any header is newer)
+stale() {  # obj depfile: true when the object is missing or older than a file it depends on
+  local obj="$1" dep="$2" f
+  [ -f "$obj" ] && [ -f "$dep" ] || return 0
+  for f in $(sed -e 's/^[^:]*://' -e 's/\\$//' "$dep"); do
+    [ "$f" -nt "$obj" ] && return 0
+  done
+  return 1
+}
+
+compile_obj() {  # src -> obj path (rebuilt when the source or a header it includes is newer)
   local src="$1" obj="$out/obj/${1//\//_}.o"
   mkdir -p "$out/obj"
-  if [ ! -f "$obj" ] || [ "$here/$src" -nt "$obj" ] || \
-     [ -n "$(find "$here/include" "$here/tests/fuzz" -newer "$obj" -name '*.h' -print -quit)" ]; then
+  if stale "$obj" "$obj.d"; then
     echo "[fuzz] compile $src" >&2
-    "$cxx" "${flags[@]}" -fsanitize=fuzzer-no-link -c "$here/$src" -o "$obj"
+    "$cxx" "${flags[@]}" -fsanitize=fuzzer-no-link -MMD -MF "$obj.d" -c "$here/$src" -o "$obj.tmp"
+    mv "$obj.tmp" "$obj"
   fi
   echo "$obj"
 }
@@ -111,6 +120,7 @@ for name, magic in (("flac", b"fLaC\x00\x00\x00\x22"), ("ogg", b"OggS\x00\x02"),
 PY
       ;;
   esac
+  if [ -d "$here/tests/data/fuzz/$t" ]; then cp "$here/tests/data/fuzz/$t"/* "$d"/; fi  # past findings
   [ -n "$(ls -A "$d")" ] || { echo "[fuzz] no seeds for $t (is $ref there?)" >&2; exit 1; }
 }
 
@@ -122,14 +132,20 @@ run_target() {
   local max_len=65536
   case "$t" in json_config) max_len=8192 ;; audio) max_len=16384 ;; esac
   local budget=(-max_total_time="$secs")
-  if [ -n "${M2C_FUZZ_RUNS:-}" ]; then budget=(-runs="$M2C_FUZZ_RUNS"); fi
-  echo "[fuzz] run fuzz_$t (${M2C_FUZZ_RUNS:+$M2C_FUZZ_RUNS runs}${M2C_FUZZ_RUNS:-$secs s}), log $out/logs/$t.log" >&2
+  if [ -n "${M2C_FUZZ_RUNS:-}" ]; then budget+=(-runs="$M2C_FUZZ_RUNS"); fi  # whichever comes first
+  local what="$secs s"
+  if [ -n "${M2C_FUZZ_RUNS:-}" ]; then what="$M2C_FUZZ_RUNS executions or $secs s"; fi
+  echo "[fuzz] run fuzz_$t ($what), log $out/logs/$t.log" >&2
   local rc=0
+  set +e
   ASAN_OPTIONS="detect_leaks=1:allocator_may_return_null=0:${ASAN_OPTIONS:-}" \
   UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:${UBSAN_OPTIONS:-}" \
-    "$out/fuzz_$t" "$out/corpus/$t" "$out/seeds/$t" -jobs=1 -workers=1 "${budget[@]}" \
+    "$out/fuzz_$t" "$out/corpus/$t" "$out/seeds/$t" "${budget[@]}" \
       -max_len="$max_len" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1 \
-      -artifact_prefix="$out/artifacts/$t/" >"$out/logs/$t.log" 2>&1 || rc=$?
+      -artifact_prefix="$out/artifacts/$t/" 2>&1 | grep --line-buffered -v -E '^(Note|Warning): ' \
+      >"$out/logs/$t.log"  # (libsndfile's mpg123 prober chatters "Note: ..." on stderr)
+  rc=${PIPESTATUS[0]}
+  set -e
   local execs
   execs="$(grep -E '^stat::number_of_executed_units' "$out/logs/$t.log" | awk '{print $2}' | tail -1)"
   echo "[fuzz] fuzz_$t: rc=$rc executions=${execs:-?} $(grep -E '^#[0-9]+.*(DONE|cov)' "$out/logs/$t.log" | tail -1)" >&2

@@ -18,7 +18,9 @@ std::string json_type_name(const Json& j) {
   if (j.is_boolean()) return "a boolean";
   if (j.is_number_integer()) return str_cat("the integer ", j.dump());
   if (j.is_number()) return str_cat("the number ", j.dump());
-  if (j.is_string()) return str_cat("the string ", j.dump());
+  // Invalid UTF-8 (e.g. from --set a=<raw bytes>) is shown as U+FFFD instead of throwing
+  // (found by tests/fuzz/fuzz_json_config).
+  if (j.is_string()) return str_cat("the string ", j.dump(-1, ' ', false, Json::error_handler_t::replace));
   if (j.is_array()) return "an array";
   return "an object";
 }
@@ -94,6 +96,11 @@ Json parse_json_text(const std::string& text, const std::string& name) {
     const size_t p = what.find("syntax error");
     throw ConfigError(str_cat("'", name, "': invalid JSON at line ", line, ", column ", col, ": ",
                               p == std::string::npos ? what : what.substr(p)));
+  } catch (const Json::exception& e) {
+    // e.g. out_of_range 406 "number overflow parsing '1e400'" (found by tests/fuzz/fuzz_json_config).
+    std::string what = e.what();
+    const size_t p = what.find("] ");
+    throw ConfigError(str_cat("'", name, "': invalid JSON: ", p == std::string::npos ? what : what.substr(p + 2)));
   }
 }
 

@@ -163,8 +163,10 @@ Safetensors parse_safetensors(std::span<const uint8_t> bytes, const std::string&
       const uint64_t du = d.get<uint64_t>();
       if (du > (1ull << 40)) bad(name, str_cat("tensor '", key, "' has an implausible dimension ", du));
       a.shape.push_back(static_cast<int64_t>(du));
+      // Checked before multiplying: (2^40, 2^40) must not overflow (signed overflow, wrapping to 0).
+      if (du != 0 && numel > (int64_t(1) << 40) / static_cast<int64_t>(du))
+        bad(name, str_cat("tensor '", key, "' is implausibly large"));
       numel *= static_cast<int64_t>(du);
-      if (numel > (int64_t(1) << 40)) bad(name, str_cat("tensor '", key, "' is implausibly large"));
     }
     const Json& o = v["data_offsets"];
     if (!o[0].is_number_unsigned() || !o[1].is_number_unsigned())

@@ -8,6 +8,7 @@
 
 #include "m2c/ops/ops.h"
 #include "m2c/tensor/gemm.h"
+#include "counter_rng.h"
 #include "ops_internal.h"
 
 namespace m2c::ops {
@@ -31,8 +32,7 @@ inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p
 void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
   const float sc = drop_scale(g);
   const uint64_t base = static_cast<uint64_t>(bh * g.Tq * g.Tk);
-  for (int64_t i = 0; i < g.Tq * g.Tk; ++i)
-    Pd[i] = counter_uniform(g.key, base + i) >= g.p ? P[i] * sc : 0.f;
+  apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, false);
 }
 
 // y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights.
@@ -104,9 +104,7 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
     // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
     gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk);
     if (g.p > 0.f) {
-      const uint64_t base = static_cast<uint64_t>(bh * TT);
-      for (int64_t i = 0; i < TT; ++i)
-        dS[i] = counter_uniform(g.key, base + i) >= g.p ? dS[i] * sc : 0.f;
+      apply_counter_dropout(dS, TT, g.p, sc, g.key, static_cast<uint64_t>(bh * TT), dS, false);
     }
     for (int64_t i = 0; i < g.Tq; ++i) {
       float* r = dS + i * g.Tk;

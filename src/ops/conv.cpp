@@ -38,7 +38,7 @@ void im2col(const float* src, int64_t C, int64_t Tsrc, int64_t K, int s, int p, 
         const int64_t t0 = std::clamp<int64_t>(-base, 0, Tcol);
         const int64_t t1 = std::clamp<int64_t>(Tsrc - base, t0, Tcol);
         for (int64_t t = 0; t < t0; ++t) cr[t] = 0.f;
-        if (t1 > t0) std::memcpy(cr + t0, sr + t0 + base, sizeof(float) * (t1 - t0));
+        for (int64_t t = t0; t < t1; ++t) cr[t] = sr[t + base];  // short rows: no memcpy call
         for (int64_t t = t1; t < Tcol; ++t) cr[t] = 0.f;
       } else {
         for (int64_t t = 0; t < Tcol; ++t) {
@@ -58,6 +58,12 @@ void col2im_add(const float* col, int64_t ldcol, int64_t C, int64_t Tdst, int64_
     for (int64_t k = 0; k < K; ++k) {
       const float* cr = col + (c * K + k) * ldcol;
       const int64_t base = k * d - p;
+      if (s == 1) {  // valid t: 0 <= t + base < Tdst, one contiguous (vectorised) run
+        const int64_t t0 = std::clamp<int64_t>(-base, 0, Tcol);
+        const int64_t t1 = std::clamp<int64_t>(Tdst - base, t0, Tcol);
+        for (int64_t t = t0; t < t1; ++t) dr[t + base] += cr[t];
+        continue;
+      }
       for (int64_t t = 0; t < Tcol; ++t) {
         const int64_t i = t * s + base;
         if (i >= 0 && i < Tdst) dr[i] += cr[t];
@@ -109,8 +115,11 @@ void gather_samples(const float* src, int64_t n0, int64_t gn, int64_t C, int64_t
                     int64_t ld) {
   M2C_PARALLEL_FOR_IF(gn > 1 && gn * C * T >= kParallelElems)
   for (int64_t j = 0; j < gn; ++j)
-    for (int64_t c = 0; c < C; ++c)
-      std::memcpy(dst + c * ld + j * T, src + ((n0 + j) * C + c) * T, sizeof(float) * T);
+    for (int64_t c = 0; c < C; ++c) {
+      const float* s = src + ((n0 + j) * C + c) * T;
+      float* d = dst + c * ld + j * T;
+      for (int64_t t = 0; t < T; ++t) d[t] = s[t];
+    }
 }
 
 // dst (N, C, T) [n0 + j, c, t] (= or +=) src (C, ld) [c, j T + t] for j < gn.
@@ -124,7 +133,7 @@ void scatter_samples(const float* src, int64_t ld, int64_t n0, int64_t gn, int64
       if (accumulate)
         for (int64_t t = 0; t < T; ++t) d[t] += s[t];
       else
-        std::memcpy(d, s, sizeof(float) * T);
+        for (int64_t t = 0; t < T; ++t) d[t] = s[t];
     }
 }
 

@@ -2,6 +2,9 @@
 // so the mask is a pure function of (key, i) — the same for any thread count — and backward
 // regenerates it instead of saving it.
 #include "m2c/ops/ops.h"
+#include <algorithm>
+
+#include "counter_rng.h"
 #include "ops_internal.h"
 
 namespace m2c::ops {
@@ -9,15 +12,15 @@ namespace m2c::ops {
 using namespace detail;
 
 // y (n) = x (n) * keep(i) / (1 - p); the backward is the same map applied to the gradient.
+// Blocks of kBlock elements (a multiple of the vector width) run in parallel.
 static void dropout_apply(const float* x, int64_t n, float p, uint64_t key, float* y, bool add) {
   const float scale = p < 1.f ? 1.f / (1.f - p) : 0.f;
+  constexpr int64_t kBlock = 4096;
+  const int64_t nb = (n + kBlock - 1) / kBlock;
   M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t i = 0; i < n; ++i) {
-    const float v = counter_uniform(key, static_cast<uint64_t>(i)) >= p ? x[i] * scale : 0.f;
-    if (add)
-      y[i] += v;
-    else
-      y[i] = v;
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t i0 = b * kBlock, len = std::min(kBlock, n - i0);
+    apply_counter_dropout(x + i0, len, p, scale, key, static_cast<uint64_t>(i0), y + i0, add);
   }
 }
 

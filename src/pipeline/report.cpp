@@ -98,7 +98,7 @@ MetricSet metric_set_from_json(const io::Json& j) {
 }
 
 std::string digest(const std::string& s) {
-  uint64_t h = 1469598103934665603ull;
+  uint64_t h = 14695981039346656037ull;
   for (unsigned char c : s) {
     h ^= c;
     h *= 1099511628211ull;

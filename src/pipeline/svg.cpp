@@ -27,6 +27,12 @@ std::string tick_label(double v) {
   return buf;
 }
 
+std::string log_tick_label(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", v);
+  return buf;
+}
+
 void header(std::ostringstream& os, const PlotOptions& o) {
   os << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << o.width << "\" height=\"" << o.height
      << "\" viewBox=\"0 0 " << o.width << " " << o.height << "\" font-family=\"sans-serif\" font-size=\"12\">\n"
@@ -123,7 +129,7 @@ std::string svg_line_plot(const std::vector<Series>& series, const PlotOptions& 
     os << "<text x=\"" << num(px(t)) << "\" y=\"" << B + 15 << "\" text-anchor=\"middle\">" << tick_label(t) << "</text>\n";
   for (double t : yt)
     os << "<text x=\"" << L - 5 << "\" y=\"" << num(pyt(t) + 4) << "\" text-anchor=\"end\">"
-       << tick_label(o.log_y ? std::pow(10.0, t) : t) << "</text>\n";
+       << (o.log_y ? log_tick_label(std::pow(10.0, t)) : tick_label(t)) << "</text>\n";
   os << "<text x=\"" << (L + R) / 2 << "\" y=\"" << o.height - 8 << "\" text-anchor=\"middle\">" << svg_escape(o.xlabel) << "</text>\n"
      << "<text x=\"14\" y=\"" << (T + B) / 2 << "\" text-anchor=\"middle\" transform=\"rotate(-90 14 " << (T + B) / 2
      << ")\">" << svg_escape(o.ylabel) << (o.log_y ? " (log)" : "") << "</text>\n";

@@ -65,7 +65,7 @@ function project(x, y, z, yaw, W, H){
   const pitch = 0.25, cp = Math.cos(pitch), sp = Math.sin(pitch);
   const yr = cp * y - sp * zr, zd = sp * y + cp * zr;
   const f = 3.2 / (3.2 + zd);
-  return [W / 2 + xr * f * W * 0.42, H * 0.55 - yr * f * H * 0.42];
+  return [W / 2 + xr * f * W * 0.36, H * 0.5 - yr * f * H * 0.36];
 }
 function drawSkeleton(canvas, J, frames, time, color){
   const g = canvas.getContext('2d'), W = canvas.width, H = canvas.height;
@@ -73,8 +73,8 @@ function drawSkeleton(canvas, J, frames, time, color){
   if (!J || frames <= 0) return -1;
   const f = Math.min(frames - 1, Math.max(0, Math.floor(time * D.fps)));
   const yaw = 0.6 + 0.35 * time;  // the camera turns around the dancer as time advances
-  const b = f * 72, rx = J[b], rz = J[b + 2];
-  let ymin = Infinity; for (let j = 0; j < 24; ++j) ymin = Math.min(ymin, J[b + 3*j + 1]);
+  const b = f * 72, rx = J[b], ry = J[b + 1], rz = J[b + 2];  // the view follows the root
+  let ymin = Infinity; for (let j = 0; j < 24; ++j) ymin = Math.min(ymin, J[b + 3*j + 1] - ry);
   g.strokeStyle = '#ccc'; g.lineWidth = 1;  // floor grid under the dancer
   for (let k = -2; k <= 2; ++k){
     let p = project(k * 0.5, ymin, -1, yaw, W, H), q = project(k * 0.5, ymin, 1, yaw, W, H);
@@ -85,8 +85,8 @@ function drawSkeleton(canvas, J, frames, time, color){
   g.lineWidth = 4; g.lineCap = 'round';
   for (let j = 1; j < 24; ++j){
     const pj = PARENTS[j];
-    const a = project(J[b+3*j] - rx, J[b+3*j+1], J[b+3*j+2] - rz, yaw, W, H);
-    const c = project(J[b+3*pj] - rx, J[b+3*pj+1], J[b+3*pj+2] - rz, yaw, W, H);
+    const a = project(J[b+3*j] - rx, J[b+3*j+1] - ry, J[b+3*j+2] - rz, yaw, W, H);
+    const c = project(J[b+3*pj] - rx, J[b+3*pj+1] - ry, J[b+3*pj+2] - rz, yaw, W, H);
     g.strokeStyle = LEFT.has(j) ? color[0] : color[1];
     g.beginPath(); g.moveTo(a[0], a[1]); g.lineTo(c[0], c[1]); g.stroke();
   }

@@ -58,8 +58,7 @@ void scale_c(int64_t m, int64_t n, float beta, float* C, int64_t ldc) {
 constexpr int kMr = 12;        // micro-tile rows
 constexpr int kNr = 32;        // micro-tile columns (2 zmm)
 constexpr int64_t kKc = 256;   // max inner chunk (fixes the summation order)
-constexpr int64_t kMc = 192;   // rows of A packed at once (L2)
-constexpr int64_t kNc = 2048;  // columns of B packed at once
+constexpr int64_t kMc = 192;   // rows of a macro tile (its A block stays in L2)
 
 // Per-thread packing buffers, 64-byte aligned, grown on demand.
 struct PackBuf {
@@ -86,57 +85,63 @@ inline int64_t kchunk_begin(int64_t K, int64_t c) {
 }
 
 // Ap: ceil(mc/kMr) panels of (kc, kMr): Ap[panel][k][r] = op(A)(i0 + panel kMr + r, p0 + k).
+// Stored rows are read contiguously (k outer when A is transposed) so the source streams.
 void pack_a(bool ta, const float* A, int64_t lda, int64_t i0, int64_t mc, int64_t p0, int64_t kc,
             float* Ap) {
+  if (ta) {  // A stored (K, M): row k holds op(A)(., k) contiguously
+    for (int64_t k = 0; k < kc; ++k) {
+      const float* src = A + (p0 + k) * lda + i0;
+      for (int64_t ir = 0; ir < mc; ir += kMr) {
+        const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
+        float* d = Ap + ir * kc + k * kMr;
+        int r = 0;
+        for (; r < mr; ++r) d[r] = src[ir + r];
+        for (; r < kMr; ++r) d[r] = 0.f;
+      }
+    }
+    return;
+  }
   for (int64_t ir = 0; ir < mc; ir += kMr) {
     const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
     float* dst = Ap + ir * kc;
-    if (ta) {  // A stored (K, M): row k holds op(A)(., k) contiguously
-      for (int64_t k = 0; k < kc; ++k) {
-        const float* src = A + (p0 + k) * lda + i0 + ir;
-        float* d = dst + k * kMr;
-        int r = 0;
-        for (; r < mr; ++r) d[r] = src[r];
-        for (; r < kMr; ++r) d[r] = 0.f;
-      }
-    } else {
-      for (int r = 0; r < mr; ++r) {
-        const float* src = A + (i0 + ir + r) * lda + p0;
-        for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = src[k];
-      }
-      for (int r = mr; r < kMr; ++r)
-        for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = 0.f;
+    for (int r = 0; r < mr; ++r) {
+      const float* src = A + (i0 + ir + r) * lda + p0;
+      for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = src[k];
     }
+    for (int r = mr; r < kMr; ++r)
+      for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = 0.f;
   }
 }
 
 // Bp: ceil(nc/kNr) panels of (kc, kNr): Bp[panel][k][c] = op(B)(p0 + k, j0 + panel kNr + c).
 void pack_b(bool tb, const float* B, int64_t ldb, int64_t j0, int64_t nc, int64_t p0, int64_t kc,
             float* Bp) {
-  for (int64_t jr = 0; jr < nc; jr += kNr) {
-    const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
-    float* dst = Bp + jr * kc;
-    if (!tb) {  // B stored (K, N)
-      if (nr == kNr) {
-        for (int64_t k = 0; k < kc; ++k)
-          std::memcpy(dst + k * kNr, B + (p0 + k) * ldb + j0 + jr, sizeof(float) * kNr);
-      } else {
-        for (int64_t k = 0; k < kc; ++k) {
-          const float* src = B + (p0 + k) * ldb + j0 + jr;
-          float* d = dst + k * kNr;
+  if (!tb) {  // B stored (K, N): row k read contiguously across the panels
+    for (int64_t k = 0; k < kc; ++k) {
+      const float* src = B + (p0 + k) * ldb + j0;
+      for (int64_t jr = 0; jr < nc; jr += kNr) {
+        const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
+        float* d = Bp + jr * kc + k * kNr;
+        if (nr == kNr) {
+          std::memcpy(d, src + jr, sizeof(float) * kNr);
+        } else {
           int c = 0;
-          for (; c < nr; ++c) d[c] = src[c];
+          for (; c < nr; ++c) d[c] = src[jr + c];
           for (; c < kNr; ++c) d[c] = 0.f;
         }
       }
-    } else {  // B stored (N, K): row j holds op(B)(., j)
-      for (int c = 0; c < nr; ++c) {
-        const float* src = B + (j0 + jr + c) * ldb + p0;
-        for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = src[k];
-      }
-      for (int c = nr; c < kNr; ++c)
-        for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = 0.f;
     }
+    return;
+  }
+  for (int64_t jr = 0; jr < nc; jr += kNr) {  // B stored (N, K): row j holds op(B)(., j)
+    const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
+    float* dst = Bp + jr * kc;
+    for (int c = 0; c < nr; ++c) {
+      const float* src = B + (j0 + jr + c) * ldb + p0;
+      for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = src[k];
+    }
+    for (int c = nr; c < kNr; ++c)
+      for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = 0.f;
   }
 }
 
@@ -156,6 +161,10 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
     const __m512 av = _mm512_set1_ps(a[r]);       \
     x0 = _mm512_fmadd_ps(av, b0, x0);             \
     x1 = _mm512_fmadd_ps(av, b1, x1);             \
+  }
+  for (int r = 0; r < mr; ++r) {  // the C tile is needed right after the k loop
+    _mm_prefetch(reinterpret_cast<const char*>(C + r * ldc), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(C + r * ldc + nr - 1), _MM_HINT_T0);
   }
   for (int64_t k = 0; k < kc; ++k) {
     const __m512 b0 = _mm512_load_ps(b), b1 = _mm512_load_ps(b + 16);
@@ -192,29 +201,73 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
   }
 }
 
-// The whole product on the calling thread.
-void packed_gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-                 int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
+
+// C (M, N) = alpha op(A) op(B) + beta C. op(A) is packed whole (every chunk q of the inner
+// dimension at offset p0 Mp, panel ir at + ir kc), op(B) in column slabs of at most 16 M floats;
+// then macro tiles of C run as independent tasks. `par`: both loops use the OpenMP threads.
+void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
+                 const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
+                 int64_t ldc) {
+  if (K == 0) {
+    scale_c(M, N, beta, C, ldc);
+    return;
+  }
   thread_local PackBuf abuf, bbuf;
-  const int64_t nk = n_kchunks(K);
-  const int64_t kc_max = (K + nk - 1) / nk;
-  float* Ap = abuf.get(static_cast<size_t>((kMc + kMr) * kc_max));
-  float* Bp = bbuf.get(static_cast<size_t>(
-      (std::min(kNc, (N + kNr - 1) / kNr * kNr) + kNr) * kc_max));
-  for (int64_t jc = 0; jc < N; jc += kNc) {
-    const int64_t nc = std::min(kNc, N - jc);
-    for (int64_t q = 0; q < nk; ++q) {
-      const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
-      pack_b(tb, B, ldb, jc, nc, p0, kc, Bp);
-      for (int64_t ic = 0; ic < M; ic += kMc) {
-        const int64_t mc = std::min(kMc, M - ic);
-        pack_a(ta, A, lda, ic, mc, p0, kc, Ap);
-        for (int64_t jr = 0; jr < nc; jr += kNr) {
-          const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
-          for (int64_t ir = 0; ir < mc; ir += kMr) {
-            const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
-            micro_kernel(kc, Ap + ir * kc, Bp + jr * kc, C + (ic + ir) * ldc + jc + jr, ldc, mr,
-                         nr, alpha, beta, q == 0);
+  const int64_t nk = n_kchunks(K), Mp = round_up(M, kMr), na = Mp / kMr;
+  const int64_t slab = std::max<int64_t>(kNr, (int64_t{1} << 24) / K / kNr * kNr);
+  float* Ap = abuf.get(static_cast<size_t>(Mp * K));
+  float* Bp = bbuf.get(static_cast<size_t>(round_up(std::min(N, slab), kNr) * K));
+  const int nt = par ? std::max(1, num_threads()) : 1;
+  constexpr int64_t kGroup = 8;  // panels packed per task
+  const int64_t ga = (na + kGroup - 1) / kGroup;
+  for (int64_t j0 = 0; j0 < N; j0 += slab) {
+    const int64_t nc = std::min(slab, N - j0), Np = round_up(nc, kNr), nb = Np / kNr;
+    const int64_t gb = (nb + kGroup - 1) / kGroup;
+    const int64_t npa = j0 == 0 ? ga * nk : 0;  // A is packed once, with the first slab
+    const int64_t ntask = npa + gb * nk;
+#ifdef M2C_HAVE_OPENMP
+#pragma omp parallel for schedule(static) if (par)
+#endif
+    for (int64_t t = 0; t < ntask; ++t) {
+      if (t < npa) {
+        const int64_t q = t / ga, ir = (t % ga) * kGroup * kMr;
+        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
+        pack_a(ta, A, lda, ir, std::min<int64_t>(kGroup * kMr, M - ir), p0, kc,
+               Ap + p0 * Mp + ir * kc);
+      } else {
+        const int64_t u = t - npa, q = u / gb, jr = (u % gb) * kGroup * kNr;
+        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
+        pack_b(tb, B, ldb, j0 + jr, std::min<int64_t>(kGroup * kNr, nc - jr), p0, kc,
+               Bp + p0 * Np + jr * kc);
+      }
+    }
+    // Macro tiles (tm, tn), shrunk until there are >= 2 per thread (no effect on any bit).
+    int64_t tm = kMc, tn = 256;
+    auto count = [&] { return ((M + tm - 1) / tm) * ((nc + tn - 1) / tn); };
+    while (par && count() < 2 * nt && (tn > kNr || tm > kMr)) {
+      if (tn > kNr && (tn >= tm || tm <= kMr))
+        tn /= 2;
+      else
+        tm = round_up(tm / 2, kMr);
+    }
+    const int64_t gi = (M + tm - 1) / tm, gj = (nc + tn - 1) / tn;
+#ifdef M2C_HAVE_OPENMP
+#pragma omp parallel for schedule(dynamic, 1) if (par)
+#endif
+    for (int64_t t = 0; t < gi * gj; ++t) {
+      const int64_t i0 = (t / gj) * tm, i1 = std::min(M, i0 + tm);
+      const int64_t c0 = (t % gj) * tn, c1 = std::min(nc, c0 + tn);
+      for (int64_t q = 0; q < nk; ++q) {
+        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
+        const float* Aq = Ap + p0 * Mp;
+        const float* Bq = Bp + p0 * Np;
+        for (int64_t jr = c0; jr < c1; jr += kNr) {
+          const int nr = static_cast<int>(std::min<int64_t>(kNr, c1 - jr));
+          for (int64_t ir = i0; ir < i1; ir += kMr) {
+            const int mr = static_cast<int>(std::min<int64_t>(kMr, i1 - ir));
+            micro_kernel(kc, Aq + ir * kc, Bq + jr * kc, C + ir * ldc + j0 + jr, ldc, mr, nr,
+                         alpha, beta, q == 0);
           }
         }
       }
@@ -224,14 +277,9 @@ void packed_gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
 
 void gemm_block(bool ta, bool tb, int64_t m, int64_t n, int64_t k, float alpha, const float* A,
                 int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-  if (k == 0) {
-    scale_c(m, n, beta, C, ldc);
-    return;
-  }
-  packed_gemm(ta, tb, m, n, k, alpha, A, lda, B, ldb, beta, C, ldc);
+  packed_gemm(false, ta, tb, m, n, k, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
-constexpr int64_t kRowAlign = kMr, kColAlign = kNr;
 
 #else  // Eigen fallback
 
@@ -261,7 +309,6 @@ void gemm_block(bool ta, bool tb, int64_t m, int64_t n, int64_t k, float alpha, 
   }
 }
 
-constexpr int64_t kRowAlign = 8, kColAlign = 16;
 
 #endif
 
@@ -279,24 +326,22 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
   check_args(ta, tb, M, N, K, lda, ldb, ldc);
   if (M == 0 || N == 0) return;
   const double flops = 2.0 * M * N * K;
-  const bool split_cols = N >= M;
-  const int64_t len = split_cols ? N : M;
-  const int64_t align = split_cols ? kColAlign : kRowAlign;
 #if M2C_GEMM_PACKED
-  // Packed kernel: every element's summation order is independent of the split, so the grid may
-  // follow the thread count: 2 blocks per thread (dynamic, for a shared machine), each >= 128.
-  int64_t nblk = flops >= 4.0e6 ? 2 * std::max(1, num_threads()) : 1;
-  nblk = std::min<int64_t>(nblk, std::max<int64_t>(1, len / 128));
-  if (num_threads() <= 1) nblk = 1;
+  // Packed kernel: no element's summation order depends on the split, so the work is shared
+  // by whatever threads there are.
+  packed_gemm(flops >= 4.0e6 && num_threads() > 1 && !in_parallel_region(), ta, tb, M, N, K,
+              alpha, A, lda, B, ldb, beta, C, ldc);
 #else
   // Eigen: the grid is a function of the shape only. Split the larger output dim into nblk parts
   // (aligned to 16 columns / 8 rows, each >= 64 wide), more parts for bigger products.
+  const bool split_cols = N >= M;
+  const int64_t len = split_cols ? N : M;
+  const int64_t align = split_cols ? 16 : 8;
   int64_t nblk = 1;
   if (flops >= 4.0e6) nblk = 2;
   if (flops >= 3.2e7) nblk = 4;
   if (flops >= 1.0e9) nblk = 8;
   nblk = std::min<int64_t>(nblk, std::max<int64_t>(1, len / 64));
-#endif
   if (nblk <= 1 || in_parallel_region()) {
     gemm_block(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
     return;
@@ -304,7 +349,7 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
   int64_t step = (len + nblk - 1) / nblk;
   step = (step + align - 1) / align * align;
   nblk = (len + step - 1) / step;
-  M2C_PARALLEL_FOR_DYNAMIC
+  M2C_PARALLEL_FOR
   for (int64_t b = 0; b < nblk; ++b) {
     const int64_t lo = b * step, hi = std::min(len, lo + step);
     if (split_cols) {
@@ -315,6 +360,7 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
       gemm_block(ta, tb, hi - lo, N, K, alpha, Ab, lda, B, ldb, beta, C + lo * ldc, ldc);
     }
   }
+#endif
 }
 
 }  // namespace m2c::tensor

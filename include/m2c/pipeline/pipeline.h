@@ -48,7 +48,13 @@ struct DemoConfig {
   data::SynthConfig synth;
   int64_t synth_seed = 0;
   std::string config_dir = "configs/tiny";
-  int epochs_pose = 0, epochs_root = 0, epochs_m2c = 0, epochs_gpt = 0;  // 0: the config's
+  int epochs_pose = 0, epochs_root = 0, epochs_m2c = 0;  // 0: the config's
+  int epochs_gpt = 5;  // sized so the default demo fits 15 min on 2 busy cores (tiny config: 8)
+  // Extra "key=value" overrides of each stage's run config (after the epochs above).
+  // Default: stage-1 windows every 40 frames (Bailando's stride; the tiny config's 120 leaves the
+  // VQ-VAE too smooth to beat random codes on FID_k, measured).
+  std::vector<std::string> pose_set = {"data.windows.stride=40"};
+  std::vector<std::string> root_set, m2c_set, gpt_set;
   int64_t gen_seed = 0;
   int viewer_clips = 8;
   int viewer_fps = 30;
@@ -62,6 +68,10 @@ struct DemoConfig {
     v(epochs_root, "epochs_root", "[0,inf)", "pose VQ-VAE stage 2 epochs (0: the config's)");
     v(epochs_m2c, "epochs_m2c", "[0,inf)", "M2C epochs (0: the config's)");
     v(epochs_gpt, "epochs_gpt", "[0,inf)", "SM-GPT epochs (0: the config's)");
+    v(pose_set, "pose_set", "", "overrides of the pose VQ-VAE stage 1 config, e.g. [\"train.optim.lr=3e-4\"]");
+    v(root_set, "root_set", "", "overrides of the pose VQ-VAE stage 2 config");
+    v(m2c_set, "m2c_set", "", "overrides of the M2C config");
+    v(gpt_set, "gpt_set", "", "overrides of the SM-GPT config");
     v(gen_seed, "gen_seed", "[0,inf)", "seed of generation (residual sampling) and the random-codes row");
     v(viewer_clips, "viewer_clips", "[1,inf)", "generated dances shown in viewer.html");
     v(viewer_fps, "viewer_fps", "{10,12,15,20,30,60}", "frame rate of the viewer's joints");
@@ -71,6 +81,7 @@ struct DemoConfig {
 
 struct DemoResult {
   MetricSet model, gt, random, mismatched;
+  MetricSet reconstruction;  // diagnostic: GT test dances through the pose VQ-VAE (its ceiling)
   double seconds = 0;
   std::string report_path;
 };

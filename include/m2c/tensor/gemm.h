@@ -1,11 +1,12 @@
 // Single-precision GEMM on row-major buffers, the one matrix-multiply kernel of m2c.
 //
 // C (M,N) = alpha * op(A) * op(B) + beta * C, op(X) = X or X^T; all matrices row-major with
-// leading dimensions (row strides) lda/ldb/ldc. Eigen (built with EIGEN_DONT_PARALLELIZE) does
-// each block single-threaded through Eigen::Map; gemm() splits C into a FIXED grid of blocks that
-// depends only on (M, N, K) — never on the thread count — and runs the blocks in an OpenMP loop
-// over disjoint outputs, so results are bit-identical for any number of threads (STYLE C14).
-// Called inside an existing parallel region it runs serially (the caller owns the threads).
+// leading dimensions (row strides) lda/ldb/ldc. With AVX-512 (compile time) a packed kernel
+// whose per-element summation order depends on K only, so any split of C over threads gives the
+// same bits and gemm() == gemm_serial() exactly; without AVX-512, Eigen (EIGEN_DONT_PARALLELIZE)
+// over a FIXED grid of blocks that depends only on (M, N, K). Either way results are
+// bit-identical for any number of threads (STYLE C14). Called inside an existing parallel region
+// gemm() runs serially (the caller owns the threads).
 #pragma once
 
 #include <cstdint>

@@ -1,0 +1,454 @@
+// `m2c demo`: the whole pipeline on the SYNTHETIC corpus with the tiny configs, resumable stage by
+// stage, ending in report.md, SVG figures (paper Fig. 3 and Fig. 5, training curves) and
+// viewer.html.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "m2c/base/log.h"
+#include "m2c/base/parallel.h"
+#include "m2c/base/rng.h"
+#include "m2c/data/cache.h"
+#include "m2c/io/file.h"
+#include "m2c/io/npy.h"
+#include "m2c/models/m2c_vqvae.h"
+#include "m2c/models/pose_vqvae.h"
+#include "m2c/motion/representation.h"
+#include "m2c/pipeline/pipeline.h"
+#include "m2c/pipeline/svg.h"
+#include "m2c/pipeline/viewer.h"
+#include "m2c/train/run.h"
+
+namespace m2c::pipeline {
+namespace fs = std::filesystem;
+namespace {
+
+std::string q(const std::string& s) { return io::Json(s).dump(); }  // a JSON string literal for --set
+
+// Stage timing for the "[demo] stage i/n" lines: expected relative costs (measured on 2 cores)
+// scaled by the speed observed on the stages run so far.
+struct StageClock {
+  std::vector<std::pair<std::string, double>> plan;
+  size_t next = 0;
+  double done_weight = 0, done_seconds = 0;
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now(), ts = t0;
+  void begin() {
+    double rest = 0;
+    for (size_t i = next; i < plan.size(); ++i) rest += plan[i].second;
+    const double rate = done_weight > 0 ? done_seconds / done_weight : 1.0;
+    log_info("[demo] stage ", next + 1, "/", plan.size(), " ", plan[next].first, " (elapsed ",
+             format_duration(elapsed()), ", eta ", format_duration(rest * rate), ")");
+    ts = std::chrono::steady_clock::now();
+  }
+  void end(bool reused) {
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
+    if (!reused) {
+      done_weight += plan[next].second;
+      done_seconds += s;
+    }
+    ++next;
+  }
+  double elapsed() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); }
+};
+
+std::vector<float> read_joints(const std::string& path, int64_t* T) {
+  const io::NdArray a = io::read_npy(path);
+  M2C_CHECK((a.ndim() == 3 && a.shape[1] == 24 && a.shape[2] == 3) || (a.ndim() == 2 && a.shape[1] == 72),
+            "'", path, "': expected (T, 24, 3) joints, got ", a.shape_str());
+  *T = a.shape[0];
+  return a.to_f32();
+}
+
+std::vector<float> read_feat(const std::string& path, int64_t* T) {
+  const io::NdArray a = io::read_npy(path);
+  M2C_CHECK(a.ndim() == 2 && a.shape[1] == 438, "'", path, "': expected (T, 438), got ", a.shape_str());
+  *T = a.shape[0];
+  return a.to_f32();
+}
+
+// A run's metrics.jsonl as training-curve series (loss per step, val_loss where logged).
+std::vector<Series> curves(const std::string& run_dir) {
+  Series loss{"train loss", {}, {}}, val{"val loss", {}, {}};
+  std::istringstream is(io::read_text_file(train::metrics_path(run_dir)));
+  std::string line;
+  while (std::getline(is, line)) {
+    if (line.empty()) continue;
+    const io::Json j = io::parse_json_text(line, train::metrics_path(run_dir));
+    if (!j.contains("step")) continue;
+    const double step = j["step"].get<double>();
+    if (j.contains("loss") && j["loss"].is_number()) {
+      loss.x.push_back(step);
+      loss.y.push_back(j["loss"].get<double>());
+    }
+    if (j.contains("val_loss") && j["val_loss"].is_number()) {
+      val.x.push_back(step);
+      val.y.push_back(j["val_loss"].get<double>());
+    }
+  }
+  std::vector<Series> r = {loss};
+  if (!val.x.empty()) r.push_back(val);
+  return r;
+}
+
+// Decodes uniformly random pose codes (T7 + 1 per stream, like a generated dance) for every
+// sequence into out_dir: the "random pose codes decoded" row.
+void random_codes_row(const std::string& pose_run, const data::Cache& cache, const std::vector<std::string>& seqs,
+                      const std::string& out_dir, uint64_t seed) {
+  train::RunConfig pc;
+  const models::Model pose = train::load_trained_model(pose_run, "pose_vqvae", &pc);
+  const int64_t K = pc.model.pose_vqvae.l_bins;
+  const motion::RootMode mode = pc.model.pose_vqvae.stage == 2 ? motion::RootMode::kVelocity : motion::RootMode::kZero;
+  io::make_dirs(out_dir);
+  Rng rng(seed ^ 0x52414e444f4dull);
+  for (const auto& s : seqs) {
+    int64_t T7 = 0;
+    read_feat(cache.music_path(cache.music_of(s), "bailando7.5"), &T7);
+    const int64_t L = T7 + 1;
+    std::vector<int64_t> up(static_cast<size_t>(L)), down(static_cast<size_t>(L));
+    for (int64_t i = 0; i < L; ++i) {
+      up[static_cast<size_t>(i)] = static_cast<int64_t>(rng.randint(static_cast<uint64_t>(K)));
+      down[static_cast<size_t>(i)] = static_cast<int64_t>(rng.randint(static_cast<uint64_t>(K)));
+    }
+    const models::PoseCodes codes{tensor::IndexTensor({1, L}, up), tensor::IndexTensor({1, L}, down)};
+    const tensor::Tensor rep = pose.pose_vqvae->decode(codes);  // (1, 8 L, 72)
+    const int64_t T = rep.shape()[1];
+    const std::vector<double> r(rep.data(), rep.data() + T * 72);
+    const std::vector<double> j = motion::decode_motion(r, T, mode);
+    const std::vector<float> jf(j.begin(), j.end());
+    io::write_npy_f32(out_dir + "/" + s + ".npy", {T, 24, 3}, jf.data());
+  }
+}
+
+// Encodes each GT test dance with the pose VQ-VAE and decodes it again: the "GT codes decoded"
+// row, the quality ceiling the GPT can reach with this VQ-VAE.
+void reconstruction_row(const std::string& pose_run, const data::Cache& cache, const std::vector<std::string>& seqs,
+                        const std::string& out_dir) {
+  train::RunConfig pc;
+  const models::Model pose = train::load_trained_model(pose_run, "pose_vqvae", &pc);
+  const motion::RootMode mode = pc.model.pose_vqvae.stage == 2 ? motion::RootMode::kVelocity : motion::RootMode::kZero;
+  const int64_t hop = pc.model.pose_vqvae.hop();
+  io::make_dirs(out_dir);
+  for (const auto& s : seqs) {
+    int64_t T = 0;
+    const std::vector<float> jf = read_joints(cache.joints_path(s), &T);
+    std::vector<double> rep = motion::encode_motion(std::vector<double>(jf.begin(), jf.end()), T, mode);
+    const int64_t Tp = motion::padded_length(T, hop);
+    rep = motion::pad_with_last(rep, T, 72, Tp);
+    const std::vector<float> rf(rep.begin(), rep.end());
+    const models::PoseCodes codes = pose.pose_vqvae->encode(tensor::Tensor::from_data({1, Tp, 72}, rf.data()));
+    const tensor::Tensor dec = pose.pose_vqvae->decode(codes);  // (1, Tp, 72)
+    const int64_t Td = dec.shape()[1];
+    const std::vector<double> r(dec.data(), dec.data() + Td * 72);
+    const std::vector<double> j = motion::decode_motion(r, Td, mode);
+    const std::vector<float> out(j.begin(), j.end());
+    io::write_npy_f32(out_dir + "/" + s + ".npy", {Td, 24, 3}, out.data());
+  }
+}
+
+void link_row(const std::string& out_dir, const std::vector<std::pair<std::string, std::string>>& name_target) {
+  io::make_dirs(out_dir);
+  for (const auto& [name, target] : name_target) {
+    const std::string at = out_dir + "/" + name + ".npy";
+    std::error_code ec;
+    fs::remove(at, ec);
+    fs::create_symlink(fs::absolute(target), at);
+  }
+}
+
+std::vector<std::string> metric_cells(const MetricSet& m) {
+  return {fmt(m.fid_k), fmt(m.fid_g), fmt(m.div_k), fmt(m.div_g), m.bas ? fmt(*m.bas, 4) : "-"};
+}
+
+}  // namespace
+
+DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
+  if (cfg.threads > 0) set_num_threads(cfg.threads);
+  const std::string out = fs::absolute(out_arg).lexically_normal().string();
+  io::make_dirs(out);
+  const std::string corpus = out + "/corpus", cache_dir = out + "/cache", runs = out + "/runs",
+                    figs = out + "/figures";
+  const std::string cdir = resolve_config_path(cfg.config_dir);
+  StageClock clock;
+  clock.plan = {{"synthesize", 5},  {"prepare", 25},     {"pose VQ-VAE stage 1", 240}, {"pose VQ-VAE stage 2", 60},
+                {"M2C", 60},        {"SM-GPT", 240},     {"generate test songs", 30},  {"evaluate", 30},
+                {"report", 10}};
+  DemoResult res;
+
+  // 1. synthesize
+  clock.begin();
+  const io::Json synth_j = io::to_json(cfg.synth);
+  const std::string k_synth = digest(synth_j.dump() + "|" + std::to_string(cfg.synth_seed));
+  bool reused = stage_done(out + "/stages/synth.json", k_synth, {corpus + "/synth_info.json"});
+  if (!reused) {
+    const data::SynthSummary s = data::write_synth_corpus(corpus, cfg.synth, static_cast<uint64_t>(cfg.synth_seed));
+    log_info("[demo] SYNTHETIC corpus: ", s.songs, " songs, ", s.sequences, " sequences (train ", s.train,
+             ", val ", s.val, ", test ", s.test, ")");
+    mark_stage_done(out + "/stages/synth.json", k_synth, {corpus + "/synth_info.json"});
+  }
+  clock.end(reused);
+
+  // 2. prepare (reuses valid cache entries by itself)
+  clock.begin();
+  const std::string k_prep = digest(k_synth + "|prepare");
+  reused = stage_done(out + "/stages/prepare.json", k_prep, {cache_dir + "/manifest.json"});
+  if (!reused) {
+    const data::PrepareReport r = data::prepare_aistpp(corpus, "", cache_dir, data::PrepareConfig{});
+    M2C_CHECK(r.failed.empty(), "demo: prepare failed for ", r.failed.size(), " entries, first: ",
+              r.failed.front().first, ": ", r.failed.front().second);
+    mark_stage_done(out + "/stages/prepare.json", k_prep, {cache_dir + "/manifest.json"});
+  }
+  clock.end(reused);
+
+  // 3-6. training
+  const std::string cache_set = "data.cache=" + q(cache_dir);
+  auto epochs = [](int e) { return e > 0 ? std::vector<std::string>{"train.epochs=" + std::to_string(e)}
+                                         : std::vector<std::string>{}; };
+  auto with = [](std::vector<std::string> a, const std::vector<std::string>& b) {
+    a.insert(a.end(), b.begin(), b.end());
+    return a;
+  };
+  const std::string pose_run = runs + "/pose_vqvae", root_run = runs + "/pose_vqvae_root", m2c_run = runs + "/m2c",
+                    gpt_run = runs + "/smgpt";
+  clock.begin();
+  const std::string k_pose = run_train_stage(
+      {"pose VQ-VAE stage 1", cdir + "/pose_vqvae.json", pose_run, with(with({cache_set}, epochs(cfg.epochs_pose)), cfg.pose_set)}, k_prep,
+      &reused);
+  clock.end(reused);
+  clock.begin();
+  const std::string k_root = run_train_stage({"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json", root_run,
+                                              with({cache_set, "train.init_from=" + q(pose_run)}, with(epochs(cfg.epochs_root), cfg.root_set))},
+                                             k_pose, &reused);
+  clock.end(reused);
+  clock.begin();
+  const std::string k_m2c =
+      run_train_stage({"M2C", cdir + "/m2c.json", m2c_run, with(with({cache_set}, epochs(cfg.epochs_m2c)), cfg.m2c_set)}, k_prep, &reused);
+  clock.end(reused);
+  clock.begin();
+  const std::string k_gpt = run_train_stage(
+      {"SM-GPT", cdir + "/smgpt.json", gpt_run,
+       with({cache_set, "data.pose_vqvae_run=" + q(root_run), "data.m2c_run=" + q(m2c_run)}, with(epochs(cfg.epochs_gpt), cfg.gpt_set))},
+      k_root + k_m2c, &reused);
+  clock.end(reused);
+
+  // 7. generate
+  clock.begin();
+  const std::string gen_dir = out + "/generated";
+  const std::vector<std::string> test =
+      generate_split(gpt_run, cache_dir, "test_set", gen_dir, static_cast<uint64_t>(cfg.gen_seed), k_gpt);
+  clock.end(false);
+
+  // 8. evaluate: the model and the three reference rows, by the same evaluator
+  clock.begin();
+  const data::Cache cache(cache_dir);
+  const std::string ev = out + "/eval";
+  const EvalDirs dirs = make_eval_dirs(cache_dir, ev);
+  std::vector<std::pair<std::string, std::string>> gt_rows, mis_rows;
+  for (size_t i = 0; i < test.size(); ++i) {
+    gt_rows.push_back({test[i], cache.joints_path(test[i])});
+    // GT of another test sequence whose song differs, paired with this sequence's music.
+    for (size_t k = 1; k <= test.size(); ++k) {
+      const std::string& o = test[(i + k) % test.size()];
+      if (cache.music_of(o) != cache.music_of(test[i])) {
+        mis_rows.push_back({test[i], cache.joints_path(o)});
+        break;
+      }
+    }
+  }
+  M2C_CHECK(mis_rows.size() == test.size(), "demo: the test set has a single song; no mismatched pairs");
+  link_row(ev + "/rows/gt_test", gt_rows);
+  link_row(ev + "/rows/mismatched", mis_rows);
+  random_codes_row(root_run, cache, test, ev + "/rows/random_codes", static_cast<uint64_t>(cfg.gen_seed));
+  res.model = evaluate_pred_dir(gen_dir, dirs);
+  res.gt = evaluate_pred_dir(ev + "/rows/gt_test", dirs);
+  res.random = evaluate_pred_dir(ev + "/rows/random_codes", dirs);
+  res.mismatched = evaluate_pred_dir(ev + "/rows/mismatched", dirs);
+  reconstruction_row(root_run, cache, test, ev + "/rows/gt_codes_decoded");
+  res.reconstruction = evaluate_pred_dir(ev + "/rows/gt_codes_decoded", dirs);
+  io::atomic_write_text(ev + "/metrics.json", io::Json{{"synthetic", true},
+                                                       {"model", metric_set_json(res.model)},
+                                                       {"gt_test", metric_set_json(res.gt)},
+                                                       {"random_codes", metric_set_json(res.random)},
+                                                       {"mismatched_gt", metric_set_json(res.mismatched)},
+                                                       {"gt_codes_decoded", metric_set_json(res.reconstruction)}}
+                                                     .dump(2) + "\n");
+  clock.end(false);
+
+  // 9. report: figures, viewer, report.md
+  clock.begin();
+  io::make_dirs(figs);
+  // Fig. 3: per-coefficient MFCC mean of every song before / after the new norm (train stats).
+  std::vector<std::string> songs, train_songs;
+  {
+    std::set<std::string> seen, seen_t;
+    for (const auto& s : cache.split("gt"))
+      if (seen.insert(cache.music_of(s)).second) songs.push_back(cache.music_of(s));
+    for (const auto& s : cache.split("train"))
+      if (seen_t.insert(cache.music_of(s)).second) train_songs.push_back(cache.music_of(s));
+  }
+  std::vector<tensor::Tensor> train_feats;
+  for (const auto& m : train_songs) {
+    int64_t T = 0;
+    const std::vector<float> f = read_feat(cache.music_path(m, "bailando7.5"), &T);
+    train_feats.push_back(tensor::Tensor::from_data({T, 438}, f.data()));
+  }
+  const models::NormStats ns = models::compute_norm_stats(train_feats);
+  std::vector<double> before(20, 0), after(20, 0);
+  int64_t nframes = 0;
+  for (const auto& m : songs) {
+    int64_t T = 0;
+    const std::vector<float> f = read_feat(cache.music_path(m, "bailando7.5"), &T);
+    for (int64_t t = 0; t < T; ++t)
+      for (int c = 0; c < 20; ++c) {
+        const double v = f[static_cast<size_t>(t * 438 + c)];
+        before[static_cast<size_t>(c)] += v;
+        after[static_cast<size_t>(c)] += (v - ns.mean.data()[c]) / ns.std.data()[c];
+      }
+    nframes += T;
+  }
+  std::vector<double> coef(20);
+  for (int c = 0; c < 20; ++c) {
+    coef[static_cast<size_t>(c)] = c;
+    before[static_cast<size_t>(c)] /= static_cast<double>(nframes);
+    after[static_cast<size_t>(c)] /= static_cast<double>(nframes);
+  }
+  io::atomic_write_text(figs + "/fig3_mfcc_before.svg",
+                        svg_line_plot({{"raw MFCC mean", coef, before}},
+                                      {"Fig. 3 (SYNTHETIC): MFCC mean per coefficient, before the new norm",
+                                       "MFCC coefficient", "mean over all frames"}));
+  io::atomic_write_text(figs + "/fig3_mfcc_after.svg",
+                        svg_line_plot({{"z-scored MFCC mean", coef, after}},
+                                      {"Fig. 3 (SYNTHETIC): MFCC mean per coefficient, after the new norm",
+                                       "MFCC coefficient", "mean over all frames (train-split stats)"}));
+  // Fig. 5: code-frequency distribution of C1 and C2 per genre over the test songs.
+  const models::Model m2c = train::load_trained_model(m2c_run, "m2c");
+  const int K = m2c.m2c->config().n_codes;
+  std::map<std::string, std::vector<double>> c1, c2;
+  {
+    std::set<std::string> seen;
+    for (const auto& s : test) {
+      const std::string mid = cache.music_of(s);
+      if (!seen.insert(mid).second) continue;
+      int64_t T = 0;
+      const std::vector<float> f = read_feat(cache.music_path(mid, "bailando7.5"), &T);
+      const tensor::IndexTensor codes = m2c.m2c->extract_codes(tensor::Tensor::from_data({T, 438}, f.data()));
+      auto& a = c1[cache.genre_of(s)];
+      auto& b = c2[cache.genre_of(s)];
+      a.resize(static_cast<size_t>(K), 0.0);
+      b.resize(static_cast<size_t>(K), 0.0);
+      for (int64_t t = 0; t < T; ++t) {
+        a[static_cast<size_t>(codes.data()[2 * t])] += 1;
+        b[static_cast<size_t>(codes.data()[2 * t + 1])] += 1;
+      }
+    }
+  }
+  std::vector<std::string> genres, code_names;
+  std::vector<std::vector<double>> bars1, bars2;
+  for (const auto& [g, v] : c1) {
+    genres.push_back(g);
+    bars1.push_back(v);
+    bars2.push_back(c2[g]);
+  }
+  for (int k = 0; k < K; ++k) code_names.push_back("code " + std::to_string(k));
+  io::atomic_write_text(figs + "/fig5_codes_c1.svg",
+                        svg_stacked_bars(genres, bars1, code_names, true,
+                                         {"Fig. 5 (SYNTHETIC): share of each C1 code per genre (test songs)", "genre",
+                                          "share of frames"}));
+  io::atomic_write_text(figs + "/fig5_codes_c2.svg",
+                        svg_stacked_bars(genres, bars2, code_names, true,
+                                         {"Fig. 5 (SYNTHETIC): share of each C2 code per genre (test songs)", "genre",
+                                          "share of frames"}));
+  const std::vector<std::pair<std::string, std::string>> run_list = {
+      {"pose_vqvae", pose_run}, {"pose_vqvae_root", root_run}, {"m2c", m2c_run}, {"smgpt", gpt_run}};
+  for (const auto& [name, dir] : run_list) {
+    PlotOptions o{"training curve (SYNTHETIC): " + name, "step", "loss"};
+    o.log_y = true;
+    io::atomic_write_text(figs + "/curve_" + name + ".svg", svg_line_plot(curves(dir), o));
+  }
+  // viewer.html
+  ViewerInput vi;
+  vi.fps_out = cfg.viewer_fps;
+  for (size_t i = 0; i < test.size() && static_cast<int>(i) < cfg.viewer_clips; ++i) {
+    ViewerClip c;
+    c.name = test[i];
+    c.genre = cache.genre_of(test[i]);
+    c.audio_key = cache.music_of(test[i]);
+    c.pred = read_joints(gen_dir + "/" + test[i] + ".npy", &c.pred_frames);
+    c.gt = read_joints(cache.joints_path(test[i]), &c.gt_frames);
+    vi.audio[c.audio_key] = corpus + "/all_musics/" + c.audio_key + ".wav";
+    vi.clips.push_back(std::move(c));
+  }
+  write_viewer(out + "/viewer.html", vi);
+
+  // report.md
+  res.seconds = clock.elapsed();
+  const std::vector<std::string> hdr = {"set (SYNTHETIC corpus)", "FID_k ↓", "FID_g ↓", "Div_k ↑", "Div_g ↑", "BAS ↑"};
+  Table rows;
+  auto row = [&](const std::string& name, const MetricSet& m) {
+    std::vector<std::string> r = {name};
+    for (auto& c : metric_cells(m)) r.push_back(c);
+    rows.push_back(r);
+  };
+  row("M2C + SM-GPT (trained, tiny)", res.model);
+  row("GT test dances", res.gt);
+  row("random pose codes, decoded", res.random);
+  row("GT dances of other songs + test music", res.mismatched);
+  row("(diagnostic) GT dances encoded + decoded by the pose VQ-VAE", res.reconstruction);
+  std::ostringstream md;
+  md << "# m2c demo report — SYNTHETIC corpus\n\n"
+     << "**Every number in this report comes from the SYNTHETIC corpus** (`m2c synth`, seed " << cfg.synth_seed
+     << ", " << cfg.synth.genres.size() << " genres × " << cfg.synth.songs_per_genre << " songs of " << cfg.synth.seconds
+     << " s), not from AIST++; they are not comparable with the paper's numbers.\n\n"
+     << "Configs: `" << cfg.config_dir << "`; " << test.size() << " test sequences (test + val), GT set: "
+     << cache.split("gt").size() << " sequences. Wall time of this run: " << format_duration(res.seconds)
+     << " (stages reused from an earlier run are not re-timed).\n\n"
+     << "## Evaluation (Bailando protocol, same evaluator for every row; SYNTHETIC)\n\n"
+     << markdown_table(hdr, rows) << "\n";
+  const double dfid = res.random.fid_k - res.model.fid_k;
+  const bool beats_fid = res.model.fid_k < res.random.fid_k;
+  const bool have_bas = res.model.bas && res.random.bas;
+  const bool beats_bas = have_bas && *res.model.bas > *res.random.bas;
+  md << "### Trained model vs random pose codes (SYNTHETIC)\n\n"
+     << "- FID_k: " << fmt(res.model.fid_k) << " vs " << fmt(res.random.fid_k) << " — "
+     << (beats_fid ? "the model is better (lower) by " : "the model does NOT beat the random row; it is worse by ")
+     << fmt(std::fabs(dfid)) << " (" << fmt(100.0 * std::fabs(dfid) / std::max(1e-12, res.random.fid_k), 1)
+     << "% of the random row).\n";
+  if (have_bas) {
+    const double db = *res.model.bas - *res.random.bas;
+    md << "- BAS: " << fmt(*res.model.bas, 4) << " vs " << fmt(*res.random.bas, 4) << " — "
+       << (beats_bas ? "the model is better (higher) by " : "the model does NOT beat the random row; it is lower by ")
+       << fmt(std::fabs(db), 4) << ".\n";
+  } else {
+    md << "- BAS: not available.\n";
+  }
+  if (!beats_fid && res.reconstruction.fid_k >= res.random.fid_k)
+    md << "- Why: the diagnostic row (GT test dances encoded and decoded by the pose VQ-VAE) has FID_k "
+       << fmt(res.reconstruction.fid_k) << ", already no better than random codes: the pose VQ-VAE's decoder is the "
+          "ceiling of any generated dance, so with these tiny settings the pose VQ-VAE, not the GPT, is the bottleneck.\n";
+  md << "- Note: FID_g / Div_g are huge when some GT geometric features are constant over the SYNTHETIC GT set (the "
+        "reference divides by std + 1e-10; the evaluator warns about each such feature).\n";
+  md << "- Verdict: " << (beats_fid && beats_bas ? "the trained model beats random codes on both FID_k and BAS."
+                                                 : "the trained model does NOT beat random codes on both FID_k and BAS "
+                                                   "(see the numbers above; the tiny configs need more training).")
+     << "\n\n## Figures (SYNTHETIC)\n\n"
+     << "- Paper Fig. 3, MFCC mean per coefficient before / after the new norm (all songs, train-split stats): "
+        "![](figures/fig3_mfcc_before.svg) ![](figures/fig3_mfcc_after.svg)\n"
+     << "- Paper Fig. 5, code frequency of C1 / C2 per genre (test songs): ![](figures/fig5_codes_c1.svg) "
+        "![](figures/fig5_codes_c2.svg)\n"
+     << "- Training curves: ![](figures/curve_pose_vqvae.svg) ![](figures/curve_pose_vqvae_root.svg) "
+        "![](figures/curve_m2c.svg) ![](figures/curve_smgpt.svg)\n\n"
+     << "## Viewer\n\n`viewer.html` plays " << vi.clips.size()
+     << " generated dances beside their ground truth with the music (open it in a browser; no network needed).\n\n"
+     << "## Files\n\n`corpus/` (SYNTHETIC AIST++ layout), `cache/`, `runs/{pose_vqvae,pose_vqvae_root,m2c,smgpt}/`, "
+        "`generated/<seq>.npy` (T, 24, 3), `eval/metrics.json`, `figures/*.svg`.\n";
+  res.report_path = out + "/report.md";
+  io::atomic_write_text(res.report_path, md.str());
+  clock.end(false);
+  log_info("[demo] done in ", format_duration(clock.elapsed()), ": ", res.report_path);
+  return res;
+}
+
+}  // namespace m2c::pipeline

@@ -1,0 +1,110 @@
+// The GEMM kernel beyond tensor_test.cpp: multi-chunk inner dimensions and micro-tile edges
+// against a naive double product, gemm() == gemm_serial() bit for bit, and (packed AVX-512
+// kernel only) the position independence that lets conv batch samples without changing bits.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <tuple>
+#include <vector>
+
+#include "m2c/base/parallel.h"
+#include "m2c/base/rng.h"
+#include "m2c/tensor/gemm.h"
+
+namespace m2c::tensor {
+namespace {
+
+std::vector<float> rnd(int64_t n, Rng& rng) {
+  std::vector<float> v(n);
+  for (auto& x : v) x = static_cast<float>(rng.normal());
+  return v;
+}
+
+// op(X)(i, j) of a row-major X that is (rows, cols) untransposed.
+inline float at(const std::vector<float>& X, bool t, int64_t i, int64_t j, int64_t rows,
+                int64_t cols) {
+  return t ? X[j * rows + i] : X[i * cols + j];
+}
+
+TEST(GemmKernel, EdgesAndLongInnerDimension) {
+  Rng rng(11);
+  // M around the 12-row micro-tile and 192-row block, N around the 32-column tile, K over
+  // several 256-chunks (including an uneven split).
+  for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257},
+                         {11, 31, 600},
+                         {193, 65, 1030},
+                         {1, 97, 513},
+                         {25, 1, 300}}) {
+    for (int t = 0; t < 4; ++t) {
+      const bool ta = t & 1, tb = t & 2;
+      const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);
+      for (float beta : {0.f, 1.f, -0.5f}) {
+        auto got = C0;
+        gemm(ta, tb, M, N, K, 1.25f, A.data(), ta ? M : K, B.data(), tb ? K : N, beta,
+             got.data(), N);
+        double max_err = 0;
+        for (int64_t i = 0; i < M; ++i)
+          for (int64_t j = 0; j < N; ++j) {
+            double s = 0;
+            for (int64_t k = 0; k < K; ++k)
+              s += static_cast<double>(at(A, ta, i, k, M, K)) * at(B, tb, k, j, K, N);
+            const double want = 1.25 * s + beta * C0[i * N + j];
+            max_err = std::max(max_err, std::fabs(got[i * N + j] - want));
+          }
+        EXPECT_LT(max_err, 1e-4 * std::sqrt(static_cast<double>(K)) + 1e-5)
+            << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb << " beta=" << beta;
+      }
+    }
+  }
+}
+
+TEST(GemmKernel, ParallelEqualsSerialBitForBit) {
+  Rng rng(12);
+  for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{700, 300, 520},
+                         {90, 2000, 64},
+                         {2784, 96, 300}}) {
+    for (int t = 0; t < 4; ++t) {
+      const bool ta = t & 1, tb = t & 2;
+      const auto A = rnd(M * K, rng), B = rnd(K * N, rng);
+      std::vector<float> c1(M * N), c2(M * N);
+      const int prev = num_threads();
+      set_num_threads(2);
+      gemm(ta, tb, M, N, K, 1.f, A.data(), ta ? M : K, B.data(), tb ? K : N, 0.f, c1.data(), N);
+      set_num_threads(prev);
+#if defined(__AVX512F__)
+      gemm_serial(ta, tb, M, N, K, 1.f, A.data(), ta ? M : K, B.data(), tb ? K : N, 0.f,
+                  c2.data(), N);
+#else
+      set_num_threads(1);
+      gemm(ta, tb, M, N, K, 1.f, A.data(), ta ? M : K, B.data(), tb ? K : N, 0.f, c2.data(), N);
+      set_num_threads(prev);
+#endif
+      EXPECT_EQ(0, std::memcmp(c1.data(), c2.data(), sizeof(float) * c1.size()))
+          << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb;
+    }
+  }
+}
+
+#if defined(__AVX512F__)
+// Packed kernel: an element's value does not depend on which rows / columns are computed with
+// it (conv relies on this to batch samples along the columns bit-identically).
+TEST(GemmKernel, PositionIndependent) {
+  Rng rng(13);
+  const int64_t M = 77, N = 150, K = 700;
+  const auto A = rnd(M * K, rng), B = rnd(K * N, rng);
+  std::vector<float> full(M * N), part(M * N, 0.f);
+  gemm(false, false, M, N, K, 1.f, A.data(), K, B.data(), N, 0.f, full.data(), N);
+  // rows 5..40 and columns 7..100 only, at an unaligned offset
+  const int64_t r0 = 5, r1 = 40, c0 = 7, c1 = 100;
+  gemm_serial(false, false, r1 - r0, c1 - c0, K, 1.f, A.data() + r0 * K, K, B.data() + c0, N, 0.f,
+              part.data() + r0 * N + c0, N);
+  for (int64_t i = r0; i < r1; ++i)
+    EXPECT_EQ(0, std::memcmp(full.data() + i * N + c0, part.data() + i * N + c0,
+                             sizeof(float) * (c1 - c0)))
+        << "row " << i;
+}
+#endif
+
+}  // namespace
+}  // namespace m2c::tensor
