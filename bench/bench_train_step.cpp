@@ -3,8 +3,6 @@
 // that size, printed as one JSON line. --compare-torch runs the matching PyTorch script in the
 // same invocation ("tuned" environment of ../shared/bench/README.md) and adds its median, its
 // peak RSS and the ratios (torch / ours: > 1 means m2c is faster / smaller).
-#include <unistd.h>
-
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
@@ -79,11 +77,12 @@ Setup make_setup(const std::string& model, const std::string& size) {
 }
 
 // Runs the PyTorch script; returns its JSON line (null on failure).
-nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_override) {
+nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_override,
+                          const char* wait_policy) {
   const std::string dir = std::string(M2C_SOURCE_DIR) + "/../shared/bench/";
   std::ostringstream cmd;
   cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=" << threads
-      << " OPENBLAS_NUM_THREADS=" << threads << (threads == 2 ? " OMP_WAIT_POLICY=PASSIVE" : "");
+      << " OPENBLAS_NUM_THREADS=" << threads << " OMP_WAIT_POLICY=" << wait_policy;
   const char* tc = "/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4";
   if (FILE* f = std::fopen(tc, "rb")) {
     std::fclose(f);
@@ -130,17 +129,6 @@ int bench_train_step(const std::vector<std::string>& argv) {
   if (a.get_int("batch") > 0) s.batch = a.get_int("batch");
   const int threads = a.get_int("threads"), steps = a.get_int("steps"), warmup = a.get_int("warmup");
   M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0, "train-step: bad --threads/--steps/--warmup");
-  // The same "tuned" OpenMP setting as the PyTorch run: passive waiting (spinning workers are
-  // very slow on a shared, oversubscribed machine). libgomp reads it at start-up, so re-exec.
-  if (!std::getenv("OMP_WAIT_POLICY")) {
-    setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
-    std::vector<std::string> all = {"m2c_bench", "train-step"};
-    all.insert(all.end(), argv.begin(), argv.end());
-    std::vector<char*> cargs;
-    for (auto& s2 : all) cargs.push_back(s2.data());
-    cargs.push_back(nullptr);
-    execv("/proc/self/exe", cargs.data());  // returns only on failure: then run as we are
-  }
   set_num_threads(threads);
 
   Rng rng(static_cast<uint64_t>(a.get_int("seed")));
@@ -192,9 +180,19 @@ int bench_train_step(const std::vector<std::string>& argv) {
   r["peak_rss_mb"] = peak_rss_mb();
   r["params"] = nn::param_count(ps);
   r["steps"] = steps;
-  r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "";
+  r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default";
   if (a.get_flag("compare-torch")) {
-    const nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"));
+    // PyTorch "tuned" (../shared/bench/README.md) waits passively; some models run faster with
+    // spinning workers, so both are run and the faster one is the anchor.
+    nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), "PASSIVE");
+    const nlohmann::json t_active = run_torch(s, threads, steps, a.get_int("batch"), "ACTIVE");
+    if (!t.is_null() && t.contains("ms_median")) r["torch_ms_passive"] = t["ms_median"];
+    if (!t_active.is_null() && t_active.contains("ms_median")) {
+      r["torch_ms_active"] = t_active["ms_median"];
+      if (t.is_null() || !t.contains("ms_median") ||
+          t_active["ms_median"].get<double>() < t["ms_median"].get<double>())
+        t = t_active;
+    }
     if (t.is_null() || !t.contains("ms_median")) {
       r["torch"] = "unavailable (python3-torch missing or the script failed)";
     } else {

@@ -1,10 +1,21 @@
 // Element-wise unary ops and scalar forms: neg, add/mul by a scalar, s - a, s / a, exp, log, tanh,
 // sigmoid, relu, gelu (exact erf form), sqrt, square, abs. Each is a forward map and the local
 // derivative, written from the saved input x or output y (whichever is cheaper).
+#include <algorithm>
 #include <cmath>
 
 #include "m2c/ops/ops.h"
 #include "ops_internal.h"
+
+// GELU's erf and exp go through glibc's vector math library (libmvec, glibc >= 2.35, AVX-512
+// variants; within 4 ulp of the scalar functions) when the build targets AVX-512; else std::erf.
+#if defined(__AVX512F__) && defined(__GLIBC__) && \
+    (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 35))
+#include <immintrin.h>
+#define M2C_GELU_MVEC 1
+extern "C" __m512 _ZGVeN16v_erff(__m512);
+extern "C" __m512 _ZGVeN16v_expf(__m512);
+#endif
 
 namespace m2c::ops {
 
@@ -94,6 +105,60 @@ Var relu(const Var& a) {
       a, "relu", false, [](float x) { return x > 0.f ? x : 0.f; },
       [](float x) { return x > 0.f ? 1.f : 0.f; });
 }
+#if M2C_GELU_MVEC
+namespace {
+
+constexpr int64_t kGeluBlock = 4096;  // elements per parallel task (a multiple of 16)
+
+// y (n) = 0.5 x (1 + erf(x / sqrt 2)).
+void gelu_forward_mvec(const float* x, float* y, int64_t n) {
+  const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t end = std::min(n, (b + 1) * kGeluBlock);
+    for (int64_t i = b * kGeluBlock; i < end; i += 16) {
+      const __mmask16 m = end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1);
+      const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
+      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
+      const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
+      _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
+    }
+  }
+}
+
+// gx (n) += g (n) (cdf(x) + x pdf(x)).
+void gelu_backward_mvec(const float* g, const float* x, int64_t n, float* gx) {
+  const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t end = std::min(n, (b + 1) * kGeluBlock);
+    for (int64_t i = b * kGeluBlock; i < end; i += 16) {
+      const __mmask16 m = end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1);
+      const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
+      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
+      const __m512 cdf = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(_mm512_set1_ps(1.f), e));
+      const __m512 x2 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(-0.5f), v), v);
+      const __m512 pdf = _mm512_mul_ps(_mm512_set1_ps(kInvSqrt2Pi), _ZGVeN16v_expf(x2));
+      const __m512 d = _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
+      const __m512 acc = _mm512_maskz_loadu_ps(m, gx + i);
+      const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
+      _mm512_mask_storeu_ps(gx + i, m, _mm512_add_ps(acc, _mm512_mul_ps(gv, d)));
+    }
+  }
+}
+
+}  // namespace
+
+Var gelu(const Var& a) {
+  M2C_CHECK(a.defined(), "gelu: undefined input");
+  const Tensor x = a.data();
+  Tensor y = Tensor::empty(x.shape());
+  gelu_forward_mvec(x.data(), y.data(), x.numel());
+  return autograd::make_result(y, "gelu", {a}, [x](const Tensor& g, std::span<const Var> in) {
+    gelu_backward_mvec(g.data(), x.data(), g.numel(), gptr(in[0]));
+  });
+}
+#else
 Var gelu(const Var& a) {
   return unary(
       a, "gelu", false, [](float x) { return 0.5f * x * (1.f + std::erf(x * kInvSqrt2)); },
@@ -103,6 +168,7 @@ Var gelu(const Var& a) {
         return cdf + x * pdf;
       });
 }
+#endif
 Var sqrt(const Var& a) {
   return unary(
       a, "sqrt", true, [](float x) { return std::sqrt(x); }, [](float y) { return 0.5f / y; });

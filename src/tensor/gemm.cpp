@@ -19,13 +19,13 @@
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
 
+// GCC 12 flags the intentionally undefined vectors inside its own AVX-512 intrinsics (masked
+// loads, Eigen's GEBP kernel) as maybe-uninitialized: a false positive in a system header.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #if defined(__AVX512F__)
 #include <immintrin.h>
 #define M2C_GEMM_PACKED 1
 #else
-// GCC 12 flags an intentionally undefined vector inside its own AVX-512 intrinsics as inlined
-// into Eigen's GEBP kernel (a false positive in a system header).
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <Eigen/Core>
 #endif
 
@@ -84,32 +84,75 @@ inline int64_t kchunk_begin(int64_t K, int64_t c) {
   return c * base + std::min(c, extra);
 }
 
+// In-register transpose of a 16x16 block: on entry r[i] is row i, on return r[j] is column j.
+inline void transpose16(__m512 r[16]) {
+  __m512 t[16], u[16];
+  for (int i = 0; i < 8; ++i) {  // interleave row pairs (32-bit)
+    t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+    t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+  }
+  for (int i = 0; i < 4; ++i) {  // interleave pairs of pairs (64-bit): 4x4 blocks per 128-bit lane
+    const __m512d a = _mm512_castps_pd(t[4 * i]), b = _mm512_castps_pd(t[4 * i + 2]);
+    const __m512d c = _mm512_castps_pd(t[4 * i + 1]), d = _mm512_castps_pd(t[4 * i + 3]);
+    u[4 * i] = _mm512_castpd_ps(_mm512_unpacklo_pd(a, b));
+    u[4 * i + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(a, b));
+    u[4 * i + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(c, d));
+    u[4 * i + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(c, d));
+  }
+  for (int m = 0; m < 4; ++m) {  // move the 128-bit lanes into place
+    const __m512 a0 = _mm512_shuffle_f32x4(u[m], u[4 + m], 0x88);
+    const __m512 a1 = _mm512_shuffle_f32x4(u[m], u[4 + m], 0xdd);
+    const __m512 b0 = _mm512_shuffle_f32x4(u[8 + m], u[12 + m], 0x88);
+    const __m512 b1 = _mm512_shuffle_f32x4(u[8 + m], u[12 + m], 0xdd);
+    r[m] = _mm512_shuffle_f32x4(a0, b0, 0x88);
+    r[4 + m] = _mm512_shuffle_f32x4(a1, b1, 0x88);
+    r[8 + m] = _mm512_shuffle_f32x4(a0, b0, 0xdd);
+    r[12 + m] = _mm512_shuffle_f32x4(a1, b1, 0xdd);
+  }
+}
+
+inline __mmask16 lane_mask(int n) {
+  return n >= 16 ? __mmask16(0xFFFF) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1);
+}
+
+// Interleave `rows` (<= 16) stored rows src + r ld, columns [0, kc), into dst: dst[k dstride + r]
+// = src[r ld + k] for r < rows, 0 for rows <= r < width (width <= 16 lanes are written per k).
+void interleave_rows(const float* src, int64_t ld, int rows, int64_t kc, float* dst,
+                     int64_t dstride, int width) {
+  const __mmask16 wm = lane_mask(width);
+  int64_t k0 = 0;
+  for (; k0 + 16 <= kc; k0 += 16) {
+    __m512 r[16];
+    for (int i = 0; i < 16; ++i)
+      r[i] = i < rows ? _mm512_loadu_ps(src + i * ld + k0) : _mm512_setzero_ps();
+    transpose16(r);
+    for (int kk = 0; kk < 16; ++kk) _mm512_mask_storeu_ps(dst + (k0 + kk) * dstride, wm, r[kk]);
+  }
+  for (; k0 < kc; ++k0) {
+    float* d = dst + k0 * dstride;
+    int i = 0;
+    for (; i < rows; ++i) d[i] = src[i * ld + k0];
+    for (; i < width; ++i) d[i] = 0.f;
+  }
+}
+
 // Ap: ceil(mc/kMr) panels of (kc, kMr): Ap[panel][k][r] = op(A)(i0 + panel kMr + r, p0 + k).
-// Stored rows are read contiguously (k outer when A is transposed) so the source streams.
 void pack_a(bool ta, const float* A, int64_t lda, int64_t i0, int64_t mc, int64_t p0, int64_t kc,
             float* Ap) {
-  if (ta) {  // A stored (K, M): row k holds op(A)(., k) contiguously
+  if (ta) {  // A stored (K, M): row k holds op(A)(., k) contiguously; copy 12 at a time
     for (int64_t k = 0; k < kc; ++k) {
       const float* src = A + (p0 + k) * lda + i0;
       for (int64_t ir = 0; ir < mc; ir += kMr) {
         const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
-        float* d = Ap + ir * kc + k * kMr;
-        int r = 0;
-        for (; r < mr; ++r) d[r] = src[ir + r];
-        for (; r < kMr; ++r) d[r] = 0.f;
+        const __m512 v = _mm512_maskz_loadu_ps(lane_mask(mr), src + ir);
+        _mm512_mask_storeu_ps(Ap + ir * kc + k * kMr, lane_mask(kMr), v);
       }
     }
     return;
   }
-  for (int64_t ir = 0; ir < mc; ir += kMr) {
+  for (int64_t ir = 0; ir < mc; ir += kMr) {  // A stored (M, K): transpose 12 rows at a time
     const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
-    float* dst = Ap + ir * kc;
-    for (int r = 0; r < mr; ++r) {
-      const float* src = A + (i0 + ir + r) * lda + p0;
-      for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = src[k];
-    }
-    for (int r = mr; r < kMr; ++r)
-      for (int64_t k = 0; k < kc; ++k) dst[k * kMr + r] = 0.f;
+    interleave_rows(A + (i0 + ir) * lda + p0, lda, mr, kc, Ap + ir * kc, kMr, kMr);
   }
 }
 
@@ -122,26 +165,19 @@ void pack_b(bool tb, const float* B, int64_t ldb, int64_t j0, int64_t nc, int64_
       for (int64_t jr = 0; jr < nc; jr += kNr) {
         const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
         float* d = Bp + jr * kc + k * kNr;
-        if (nr == kNr) {
-          std::memcpy(d, src + jr, sizeof(float) * kNr);
-        } else {
-          int c = 0;
-          for (; c < nr; ++c) d[c] = src[jr + c];
-          for (; c < kNr; ++c) d[c] = 0.f;
-        }
+        _mm512_store_ps(d, _mm512_maskz_loadu_ps(lane_mask(nr), src + jr));
+        _mm512_store_ps(d + 16, _mm512_maskz_loadu_ps(lane_mask(nr - 16), src + jr + 16));
       }
     }
     return;
   }
-  for (int64_t jr = 0; jr < nc; jr += kNr) {  // B stored (N, K): row j holds op(B)(., j)
+  for (int64_t jr = 0; jr < nc; jr += kNr) {  // B stored (N, K): transpose 16 rows at a time
     const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
-    float* dst = Bp + jr * kc;
-    for (int c = 0; c < nr; ++c) {
-      const float* src = B + (j0 + jr + c) * ldb + p0;
-      for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = src[k];
+    for (int h = 0; h < 2; ++h) {
+      const int rows = std::max(0, std::min(16, nr - 16 * h));
+      interleave_rows(B + (j0 + jr + 16 * h) * ldb + p0, ldb, rows, kc, Bp + jr * kc + 16 * h,
+                      kNr, 16);
     }
-    for (int c = nr; c < kNr; ++c)
-      for (int64_t k = 0; k < kc; ++k) dst[k * kNr + c] = 0.f;
   }
 }
 
@@ -169,6 +205,7 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
   for (int64_t k = 0; k < kc; ++k) {
     const __m512 b0 = _mm512_load_ps(b), b1 = _mm512_load_ps(b + 16);
     _mm_prefetch(reinterpret_cast<const char*>(b + 8 * kNr), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * kNr + 16), _MM_HINT_T0);
     M2C_ROW(0, c00, c01) M2C_ROW(1, c10, c11) M2C_ROW(2, c20, c21) M2C_ROW(3, c30, c31)
     M2C_ROW(4, c40, c41) M2C_ROW(5, c50, c51) M2C_ROW(6, c60, c61) M2C_ROW(7, c70, c71)
     M2C_ROW(8, c80, c81) M2C_ROW(9, c90, c91) M2C_ROW(10, ca0, ca1) M2C_ROW(11, cb0, cb1)
@@ -176,6 +213,28 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
     b += kNr;
   }
 #undef M2C_ROW
+  if (mr == kMr && nr == kNr) {
+    const __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
+    const bool ow = first && beta == 0.f, sc = first && beta != 1.f;
+#define M2C_ST(r, x0, x1)                                                   \
+  {                                                                         \
+    float* c = C + r * ldc;                                                 \
+    if (ow) {                                                               \
+      _mm512_storeu_ps(c, _mm512_mul_ps(va, x0));                           \
+      _mm512_storeu_ps(c + 16, _mm512_mul_ps(va, x1));                      \
+    } else {                                                                \
+      __m512 o0 = _mm512_loadu_ps(c), o1 = _mm512_loadu_ps(c + 16);         \
+      if (sc) { o0 = _mm512_mul_ps(vb, o0); o1 = _mm512_mul_ps(vb, o1); }   \
+      _mm512_storeu_ps(c, _mm512_fmadd_ps(va, x0, o0));                     \
+      _mm512_storeu_ps(c + 16, _mm512_fmadd_ps(va, x1, o1));                \
+    }                                                                       \
+  }
+    M2C_ST(0, c00, c01) M2C_ST(1, c10, c11) M2C_ST(2, c20, c21) M2C_ST(3, c30, c31)
+    M2C_ST(4, c40, c41) M2C_ST(5, c50, c51) M2C_ST(6, c60, c61) M2C_ST(7, c70, c71)
+    M2C_ST(8, c80, c81) M2C_ST(9, c90, c91) M2C_ST(10, ca0, ca1) M2C_ST(11, cb0, cb1)
+#undef M2C_ST
+    return;
+  }
   const __m512 acc[kMr][2] = {{c00, c01}, {c10, c11}, {c20, c21}, {c30, c31},
                               {c40, c41}, {c50, c51}, {c60, c61}, {c70, c71},
                               {c80, c81}, {c90, c91}, {ca0, ca1}, {cb0, cb1}};
@@ -262,10 +321,10 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
         const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
         const float* Aq = Ap + p0 * Mp;
         const float* Bq = Bp + p0 * Np;
-        for (int64_t jr = c0; jr < c1; jr += kNr) {
-          const int nr = static_cast<int>(std::min<int64_t>(kNr, c1 - jr));
-          for (int64_t ir = i0; ir < i1; ir += kMr) {
-            const int mr = static_cast<int>(std::min<int64_t>(kMr, i1 - ir));
+        for (int64_t ir = i0; ir < i1; ir += kMr) {
+          const int mr = static_cast<int>(std::min<int64_t>(kMr, i1 - ir));
+          for (int64_t jr = c0; jr < c1; jr += kNr) {
+            const int nr = static_cast<int>(std::min<int64_t>(kNr, c1 - jr));
             micro_kernel(kc, Aq + ir * kc, Bq + jr * kc, C + ir * ldc + j0 + jr, ldc, mr, nr,
                          alpha, beta, q == 0);
           }
