@@ -57,7 +57,7 @@ void scale_c(int64_t m, int64_t n, float beta, float* C, int64_t ldc) {
 
 constexpr int kMr = 12;        // micro-tile rows
 constexpr int kNr = 32;        // micro-tile columns (2 zmm)
-constexpr int64_t kKc = 256;   // max inner chunk (fixes the summation order)
+constexpr int64_t kKc = 512;   // max inner chunk (fixes the summation order)
 constexpr int64_t kMc = 192;   // rows of a macro tile (its A block stays in L2)
 
 // Per-thread packing buffers, 64-byte aligned, grown on demand.

@@ -30,8 +30,9 @@ inline float at(const std::vector<float>& X, bool t, int64_t i, int64_t j, int64
 TEST(GemmKernel, EdgesAndLongInnerDimension) {
   Rng rng(11);
   // M around the 12-row micro-tile and 192-row block, N around the 32-column tile, K over
-  // several 256-chunks (including an uneven split).
+  // one and several 512-chunks (including uneven splits).
   for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257},
+                         {7, 40, 1537},
                          {11, 31, 600},
                          {193, 65, 1030},
                          {1, 97, 513},
