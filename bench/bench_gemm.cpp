@@ -1,6 +1,8 @@
 // m2c_bench gemm: times tensor::gemm (C = A B, row-major, float32) at one shape and thread count
 // and prints {"bench":"gemm","m":..,"k":..,"n":..,"threads":..,"gflops":..,"ms_median":..}.
-// --ta / --tb time the transposed variants (as used by backward passes).
+// --ta / --tb time the transposed variants (as used by backward passes). --compare-openblas
+// times the same product in numpy (OpenBLAS, its AVX-512 kernels free, same thread count) in the
+// same invocation and adds its GFLOP/s and the ratio.
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -23,7 +25,8 @@ int bench_gemm(const std::vector<std::string>& argv) {
       .option("reps", "R", "timed repetitions (0 = about 1 s worth)", false, "0")
       .flag("ta", "A is given transposed (K, M)")
       .flag("tb", "B is given transposed (N, K)")
-      .flag("serial", "time gemm_serial (the calling thread only) instead");
+      .flag("serial", "time gemm_serial (the calling thread only) instead")
+      .flag("compare-openblas", "also time numpy's matmul (OpenBLAS) on the same shape");
   if (!args.parse(argv)) {
     std::printf("%s", args.usage().c_str());
     return 0;
@@ -54,9 +57,37 @@ int bench_gemm(const std::vector<std::string>& argv) {
   const double gflops = 2.0 * M * N * K / (med * 1e-3) / 1e9;
   std::printf(
       "{\"bench\":\"gemm\",\"m\":%ld,\"k\":%ld,\"n\":%ld,\"threads\":%d,\"ta\":%d,"
-      "\"tb\":%d,\"gflops\":%.1f,\"ms_median\":%.4f}\n",
+      "\"tb\":%d,\"gflops\":%.1f,\"ms_median\":%.4f",
       static_cast<long>(M), static_cast<long>(K), static_cast<long>(N), num_threads(), ta ? 1 : 0,
       tb ? 1 : 0, gflops, med);
+  if (args.get_flag("compare-openblas")) {
+    // numpy passes a transposed view to BLAS as a transpose flag, so the variants match.
+    char cmd[1024];
+    std::snprintf(cmd, sizeof cmd,
+                  "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OPENBLAS_NUM_THREADS=%d "
+                  "OMP_NUM_THREADS=%d /usr/bin/python3 -c \"import numpy as np,time\n"
+                  "M,N,K,ta,tb,R=%ld,%ld,%ld,%d,%d,%d\n"
+                  "r=np.random.default_rng(1)\n"
+                  "A=r.standard_normal((K,M) if ta else (M,K),dtype=np.float32)\n"
+                  "B=r.standard_normal((N,K) if tb else (K,N),dtype=np.float32)\n"
+                  "a=A.T if ta else A\nb=B.T if tb else B\nc=a@b\nts=[]\n"
+                  "for i in range(R):\n t=time.perf_counter();c=a@b;ts.append(time.perf_counter()-t)\n"
+                  "ts.sort();print(1e3*ts[len(ts)//2])\" 2>/dev/null",
+                  num_threads(), num_threads(), static_cast<long>(M), static_cast<long>(N),
+                  static_cast<long>(K), ta ? 1 : 0, tb ? 1 : 0, reps);
+    double ob_ms = 0;
+    if (FILE* p = popen(cmd, "r")) {
+      if (std::fscanf(p, "%lf", &ob_ms) != 1) ob_ms = 0;
+      pclose(p);
+    }
+    if (ob_ms > 0) {
+      const double ob = 2.0 * M * N * K / (ob_ms * 1e-3) / 1e9;
+      std::printf(",\"openblas_gflops\":%.1f,\"ratio_m2c_over_openblas\":%.3f", ob, gflops / ob);
+    } else {
+      std::printf(",\"openblas\":\"unavailable (python3-numpy missing or failed)\"");
+    }
+  }
+  std::printf("}\n");
   return 0;
 }
 
