@@ -14,5 +14,9 @@ double peak_rss_mb();
 double median(std::vector<double> v);
 // Wall-clock seconds since an arbitrary epoch (steady clock).
 double now_s();
+// Empty when numpy/PyTorch will run on OpenBLAS (the anchor of ../shared/bench/README.md); else
+// a warning naming the BLAS that libblas.so.3 resolves to (e.g. Debian's reference BLAS, which
+// makes the anchors 10-50x slower) and the package that fixes it.
+std::string blas_anchor_warning();
 
 }  // namespace m2c::bench

@@ -49,15 +49,14 @@ void profile_stages(const std::vector<float>& y, const audio::FeatureConfig& c, 
     double tuning = 0;
     MatCF q;
     OnsetResult on;
+    // The calls extract_features makes, in its order.
     timed("stft", [&] { d = stft(y, c.stft); });
     timed("mel+db+mfcc+delta", [&] {
-      mel = apply_filterbank(mel_filterbank(c.sr, c.stft.n_fft, c.mel), magnitude(d, 2.0));
+      mel = apply_filterbank_power(mel_filterbank(c.sr, c.stft.n_fft, c.mel), d);
       delta(mfcc(power_to_db(mel, c.db), c.mfcc), c.delta);
     });
     timed("hpss", [&] { hp = hpss(y, c.stft, c.hpss, &d); });
-    timed("tuning", [&] {
-      tuning = estimate_tuning(magnitude(stft(hp.harmonic, c.stft), 1.0), c.sr, c.stft.n_fft, c.tuning_est);
-    });
+    timed("tuning", [&] { tuning = estimate_tuning_stft(hp.harmonic, c.stft, c.sr, c.tuning_est); });
     timed("cqt", [&] { q = cqt(hp.harmonic, c.sr, tuning, c.cqt); });
     timed("chroma", [&] { chroma_from_cqt(magnitude(q, 1.0), c.cqt.bins_per_octave, c.cqt.fmin, c.chroma); });
     timed("onset", [&] { on = onset_strength(hp.percussive, c.sr, c.onset); });
@@ -103,7 +102,11 @@ int bench_features(const std::vector<std::string>& argv) {
     frames = f.n_frames;
   }
   const double clip_ms = median(times) * 1e3;
-  if (args.get_flag("profile")) profile_stages(a.samples, cfg, runs);
+  if (args.get_flag("profile")) {
+    std::fprintf(stderr, "stages of the %.0f-s clip (minimum of %d runs):\n", static_cast<double>(a.samples.size()) / cfg.sr,
+                 runs);
+    profile_stages(a.samples, cfg, runs);
+  }
   const double clip_s = static_cast<double>(a.samples.size()) / cfg.sr;
   const double librosa_s = cfg.sr == 30720.0 ? 1.136 * clip_s / 12.0 : 0.138 * clip_s / 12.0;
   double song_ms = 0, song_cpu_ms = 0;
@@ -120,6 +123,10 @@ int bench_features(const std::vector<std::string>& argv) {
     }
     song_ms = median(st) * 1e3;
     song_cpu_ms = median(sc) * 1e3;
+    if (args.get_flag("profile")) {
+      std::fprintf(stderr, "stages of the %.0f-s song (one run):\n", song_s);
+      profile_stages(song, cfg, 1);
+    }
   }
   std::printf(
       "{\"bench\":\"features\",\"preset\":\"%s\",\"threads\":%d,\"clip_seconds\":%.3f,\"frames\":%lld,"

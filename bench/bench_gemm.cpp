@@ -80,6 +80,8 @@ int bench_gemm(const std::vector<std::string>& argv) {
       if (std::fscanf(p, "%lf", &ob_ms) != 1) ob_ms = 0;
       pclose(p);
     }
+    if (const std::string w = blas_anchor_warning(); !w.empty())
+      std::printf(",\"anchor_warning\":\"%s\"", w.c_str());
     if (ob_ms > 0) {
       const double ob = 2.0 * M * N * K / (ob_ms * 1e-3) / 1e9;
       std::printf(",\"openblas_gflops\":%.1f,\"ratio_m2c_over_openblas\":%.3f", ob, gflops / ob);

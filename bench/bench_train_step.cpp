@@ -184,6 +184,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
   if (a.get_flag("compare-torch")) {
     // PyTorch "tuned" (../shared/bench/README.md) waits passively; some models run faster with
     // spinning workers, so both are run and the faster one is the anchor.
+    if (const std::string w = blas_anchor_warning(); !w.empty()) r["anchor_warning"] = w;
     nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), "PASSIVE");
     const nlohmann::json t_active = run_torch(s, threads, steps, a.get_int("batch"), "ACTIVE");
     if (!t.is_null() && t.contains("ms_median")) r["torch_ms_passive"] = t["ms_median"];

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <exception>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,16 @@ double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
+std::string blas_anchor_warning() {
+  std::error_code ec;
+  const auto real = std::filesystem::canonical("/usr/lib/x86_64-linux-gnu/libblas.so.3", ec);
+  if (ec) return "libblas.so.3 not found: numpy/PyTorch anchors unavailable or not OpenBLAS";
+  if (real.string().find("openblas") != std::string::npos) return "";
+  return "libblas.so.3 is " + real.string() +
+         ", not OpenBLAS: the PyTorch/numpy anchor is not the tuned one (apt-get install "
+         "libopenblas0-pthread)";
+}
+
 struct Bench {
   const char* name;
   const char* summary;
@@ -40,6 +51,7 @@ int bench_gemm(const std::vector<std::string>& args);
 int bench_features(const std::vector<std::string>& args);
 int bench_eval(const std::vector<std::string>& args);
 int bench_train_step(const std::vector<std::string>& args);
+int bench_dist(const std::vector<std::string>& args);
 
 // Benchmarks, one per bench/bench_<name>.cpp.
 static const std::vector<Bench>& benches() {
@@ -49,6 +61,8 @@ static const std::vector<Bench>& benches() {
       {"eval", "evaluate 40 pred vs 1363 GT sequences of 20 s: cold and warm cache s", bench_eval},
       {"train-step", "training step ms + peak RSS (--model gpt|pose_vqvae|m2c --size S [--compare-torch])",
        bench_train_step},
+      {"dist", "data-parallel step + allreduce ms per step (--model gpt|pose_vqvae --size S; under mpirun -np N)",
+       bench_dist},
   };
   return kBenches;
 }

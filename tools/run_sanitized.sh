@@ -1,18 +1,45 @@
 #!/usr/bin/env bash
 # The sanitizer build (issue 7): configures build-asan/ (or $M2C_ASAN_DIR) with
 # -DM2C_SANITIZE=ON (-fsanitize=address,undefined), RelWithDebInfo, -march=native, -Werror,
-# builds everything and runs the fast test set (ctest -LE slow) with leak detection on and UBSan
-# fatal. Exit status is ctest's. For .ci/run:   tools/run_sanitized.sh
-#   tools/run_sanitized.sh -L io     extra arguments go to ctest (e.g. one layer)
-# Environment: M2C_JOBS (default nproc), M2C_ASAN_DIR, M2C_ASAN_LAYERS="base io audio" (build and
-# test only those layers' test binaries, for a shorter CI budget).
+# builds it and runs the tests under ctest with leak detection on and every UBSan report fatal
+# (halt_on_error). Exit status is ctest's (or the build's).
+#
+#   tools/run_sanitized.sh            the whole suite: every test binary, fast AND slow tests
+#   tools/run_sanitized.sh --fast     skip the tests labelled slow (ctest -LE slow)
+#   tools/run_sanitized.sh -R Config  extra arguments go to ctest
+#   tools/run_sanitized.sh --help
+#
+# Environment:
+#   M2C_JOBS          build and ctest parallelism (default nproc)
+#   M2C_ASAN_DIR      build directory (default build-asan)
+#   M2C_ASAN_LAYERS   "io train ..." build and run only those layers' test binaries (their fast
+#                     tests; add "slow" to the list to build every *_slow binary and run them too)
+#   ASAN_OPTIONS, UBSAN_OPTIONS are appended to the defaults below.
+#
+# .ci/run calls this with no arguments after `tools/run test`, i.e. the whole suite (estimated to
+# fit the 60-minute CI budget on 2 cores; the figures and how they were obtained: README,
+# "Sanitizers"). If it ever does not fit, `--fast` (every binary, no slow tests) is the fallback.
+# A clean clone builds from scratch (no ccache); the sanitizer runtimes (libasan8, liblsan0,
+# libubsan1) come with g++ (libgcc-12-dev) from `tools/run setup`.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 dir="${M2C_ASAN_DIR:-$here/build-asan}"
 jobs="${M2C_JOBS:-$(nproc)}"
-start=$(date +%s)
 
+fast=0
+case "${1:-}" in
+  -h|--help)
+    sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d' | sed 's/^# \{0,1\}//'
+    exit 0
+    ;;
+  --fast)
+    fast=1
+    shift
+    ;;
+esac
+
+start=$(date +%s)
 if [ ! -f "$dir/build.ninja" ]; then
   cmake -S "$here" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DM2C_NATIVE=ON \
     -DM2C_SANITIZE=ON -DM2C_WERROR=ON -DM2C_BUILD_BENCH=OFF >&2
@@ -21,11 +48,22 @@ fi
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:${ASAN_OPTIONS:-}"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:${UBSAN_OPTIONS:-}"
 
-ctest_args=(--test-dir "$dir" --output-on-failure -j "$jobs" --timeout 3000 -LE slow)
+ctest_args=(--test-dir "$dir" --output-on-failure -j "$jobs" --timeout 3000)
+if [ "$fast" = 1 ]; then ctest_args+=(-LE slow); fi
 if [ -n "${M2C_ASAN_LAYERS:-}" ]; then
   targets=()
-  for l in $M2C_ASAN_LAYERS; do targets+=("test_$l"); done
+  for l in $M2C_ASAN_LAYERS; do
+    if [ "$l" = slow ]; then
+      for t in $(ninja -C "$dir" -t targets all | sed -n 's/^\(test_[a-z]*_slow\): .*/\1/p'); do
+        targets+=("$t")
+      done
+    else
+      targets+=("test_$l")
+    fi
+  done
   cmake --build "$dir" -j "$jobs" --target "${targets[@]}" >&2
+  # Unbuilt binaries appear to ctest as *_NOT_BUILT tests without labels: the label filter
+  # leaves them out.
   ctest_args+=(-L "^($(echo "$M2C_ASAN_LAYERS" | tr ' ' '|'))\$")
 else
   cmake --build "$dir" -j "$jobs" >&2

@@ -7,11 +7,15 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#ifdef __AVX512F__
+#include <immintrin.h>
+#endif
 
 #include "m2c/audio/fft.h"
 #include "m2c/audio/spectral.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
+#include "stft_impl.h"
 
 namespace m2c::audio {
 
@@ -43,6 +47,34 @@ const std::vector<double>& resampy_kaiser_fast() {
   }();
   return table;
 }
+
+namespace {
+#ifdef __AVX512F__
+// float32 -> float64 and back without _mm512_undefined_* (GCC 12 -Wmaybe-uninitialized).
+inline __m512d widen8(const float* p) { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(p)); }
+inline __m512d round_f32(__m512d v) { return _mm512_maskz_cvtps_pd(0xFF, _mm512_maskz_cvtpd_ps(0xFF, v)); }
+
+// 64 outputs t0..t0+63 of the exact 2:1 halving (see resampy_resample): per output and tap,
+// acc = float32(double(acc) + w * double(x)), taps in resampy's order, 8 outputs per register.
+void halving_block64(const float* xe, const float* xo, int64_t t0, const double* wl, const double* wr, float* out) {
+  __m512d acc[8];
+  for (int l = 0; l < 8; ++l) acc[l] = _mm512_setzero_pd();
+  for (int i = 0; i < 32; ++i) {
+    const float* src = (i % 2 == 0) ? xe + (t0 - i / 2) : xo + (t0 - (i + 1) / 2);
+    const __m512d w = _mm512_set1_pd(wl[i]);
+    for (int l = 0; l < 8; ++l)
+      acc[l] = round_f32(_mm512_add_pd(acc[l], _mm512_mul_pd(w, widen8(src + 8 * l))));
+  }
+  for (int k = 0; k < 31; ++k) {
+    const float* src = (k % 2 == 0) ? xo + (t0 + k / 2) : xe + (t0 + (k + 1) / 2);
+    const __m512d w = _mm512_set1_pd(wr[k]);
+    for (int l = 0; l < 8; ++l)
+      acc[l] = round_f32(_mm512_add_pd(acc[l], _mm512_mul_pd(w, widen8(src + 8 * l))));
+  }
+  for (int l = 0; l < 8; ++l) _mm256_storeu_ps(out + 8 * l, _mm512_maskz_cvtpd_ps(0xFF, acc[l]));
+}
+#endif
+}  // namespace
 
 // x: (n,) -> (floor(n * ratio),), resampy.interpn's resample_f with float32 accumulation.
 std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, double sr_new) {
@@ -86,11 +118,15 @@ std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, do
     double wl[32], wr[31];
     for (int i = 0; i < 32; ++i) wl[i] = win[256 * i];
     for (int k = 0; k < 31; ++k) wr[k] = win[256 + 256 * k];
-    constexpr int kB = 32;  // outputs per block: independent float32 chains hide the latency
+    constexpr int kB = 64;  // outputs per block: independent float32 chains hide the latency
     const int64_t nblocks = (fast_hi - fast_lo) / kB;
     M2C_PARALLEL_FOR
     for (int64_t b = 0; b < nblocks; ++b) {
       const int64_t t0 = fast_lo + kB * b;
+#ifdef __AVX512F__
+      halving_block64(xe.data(), xo.data(), t0, wl, wr, y.data() + t0);
+      continue;
+#endif
       float acc[kB] = {};
       for (int i = 0; i < 32; ++i) {
         // x[2t - i]: even i -> xe[t - i/2], odd i -> xo[t - (i+1)/2]
@@ -303,6 +339,7 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
   sc.center = true;
   sc.pad_mode = c.pad_mode;
   std::vector<MatCF> resp;
+  SparseBasis base;
   std::vector<float> my_y = y;
   double my_sr = sr;
   int my_hop = hop;
@@ -313,29 +350,49 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
       my_sr /= 2.0;
       my_hop /= 2;
     }
-    SparseBasis basis = cqt_filter_fft(my_sr, fmin_t * std::pow(2.0, -i), n_filters, bpo, c.filter_scale, c.sparsity);
+    // Octave i's filters are octave 0's: sr and fmin are both divided by 2^i (exact in binary), so
+    // every length q sr/f and phase (2 pi n f)/sr, hence the whole basis, has the same bits. librosa
+    // rebuilds it per octave; here it is built once per call.
+    if (i == 0) base = cqt_filter_fft(my_sr, fmin_t, n_filters, bpo, c.filter_scale, c.sparsity);
+    SparseBasis basis = base;
     const float bs = static_cast<float>(std::sqrt(sr / my_sr));
     for (ComplexF& v : basis.val) v = ComplexF(v.real() * bs, v.imag() * bs);
     sc.n_fft = basis.n_fft;
     sc.win_length = basis.n_fft;
     sc.hop_length = my_hop;
-    const MatCF d = stft(my_y, sc);  // (T_i, n_fft/2+1)
-    MatCF r(d.rows, n_filters);
-    M2C_PARALLEL_FOR
-    for (int64_t t = 0; t < d.rows; ++t) {
-      const ComplexF* x = d.row(t);
+    // STFT frame (complex64 values, as stft() stores them) times the sparse basis, fused per frame.
+    const int nnz = static_cast<int>(basis.val.size());
+    std::vector<float> vr(static_cast<size_t>(nnz)), vi(static_cast<size_t>(nnz));
+    for (int j = 0; j < nnz; ++j) {
+      vr[j] = basis.val[j].real();
+      vi[j] = basis.val[j].imag();
+    }
+    const int bins = basis.n_fft / 2 + 1;
+    MatCF r(stft_frames(static_cast<int64_t>(my_y.size()), sc), n_filters);
+    detail::stft_for_each_frame(my_y, sc, [&](int64_t t, const std::complex<double>* f) {
+      thread_local std::vector<float> xr, xi;
+      xr.resize(static_cast<size_t>(bins));
+      xi.resize(static_cast<size_t>(bins));
+      const double* fd = reinterpret_cast<const double*>(f);
+      for (int k = 0; k < bins; ++k) {
+        xr[k] = static_cast<float>(fd[2 * k]);
+        xi[k] = static_cast<float>(fd[2 * k + 1]);
+      }
+      const int* col = basis.col.data();
+      const int* ptr = basis.ptr.data();
+      ComplexF* o = r.row(t);
       for (int b = 0; b < n_filters; ++b) {
         float ar = 0.0f, ai = 0.0f;  // complex64 accumulation in column order (scipy csr)
-        for (int jj = basis.ptr[b]; jj < basis.ptr[b + 1]; ++jj) {
-          const ComplexF a = basis.val[jj], xv = x[basis.col[jj]];
-          const float pr = a.real() * xv.real() - a.imag() * xv.imag();
-          const float pi = a.real() * xv.imag() + a.imag() * xv.real();
+        for (int jj = ptr[b]; jj < ptr[b + 1]; ++jj) {
+          const float a_r = vr[jj], a_i = vi[jj], x_r = xr[col[jj]], x_i = xi[col[jj]];
+          const float pr = a_r * x_r - a_i * x_i;
+          const float pi = a_r * x_i + a_i * x_r;
           ar += pr;
           ai += pi;
         }
-        r(t, b) = ComplexF(ar, ai);
+        o[b] = ComplexF(ar, ai);
       }
-    }
+    });
     if (info) {
       CqtOctaveInfo oi;
       oi.sr = my_sr;
@@ -351,23 +408,25 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
   // __trim_stack: octave i fills bins [n_bins - bpo (i+1), n_bins - bpo i), frames cut to the shortest.
   int64_t frames = resp[0].rows;
   for (const auto& r : resp) frames = std::min(frames, r.rows);
-  MatCF out(frames, n_bins);
-  for (int i = 0; i < c.n_octaves; ++i) {
-    const int b0 = n_bins - bpo * (i + 1);
-    for (int64_t t = 0; t < frames; ++t)
-      for (int b = 0; b < n_filters; ++b) out(t, b0 + b) = resp[i](t, b);
-  }
+  // Per (re, im) component the divisor sqrt(filter length) of its bin (1 when not scaling).
+  std::vector<double> len2(static_cast<size_t>(2 * n_bins), 1.0);
   if (c.scale) {
-    std::vector<double> len(static_cast<size_t>(n_bins));
     for (int k = 0; k < n_bins; ++k) {
       const double f = fmin * std::pow(2.0, static_cast<double>(k) / bpo);
-      len[k] = std::sqrt(q * sr / f);
+      len2[2 * k] = len2[2 * k + 1] = std::sqrt(q * sr / f);
     }
-    for (int64_t t = 0; t < frames; ++t)
-      for (int k = 0; k < n_bins; ++k) {
-        const ComplexF v = out(t, k);
-        out(t, k) = ComplexF(static_cast<float>(v.real() / len[k]), static_cast<float>(v.imag() / len[k]));
-      }
+  }
+  MatCF out(frames, n_bins);
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < frames; ++t) {
+    for (int i = 0; i < c.n_octaves; ++i) {
+      const int b0 = n_bins - bpo * (i + 1);
+      for (int b = 0; b < n_filters; ++b) out(t, b0 + b) = resp[i](t, b);
+    }
+    if (c.scale) {  // float32(component / len) in double, as numpy's complex64 / float64
+      float* o = reinterpret_cast<float*>(out.row(t));
+      for (int j = 0; j < 2 * n_bins; ++j) o[j] = static_cast<float>(static_cast<double>(o[j]) / len2[j]);
+    }
   }
   return out;
 }

@@ -58,7 +58,7 @@ Features extract_features(std::span<const float> y, const FeatureConfig& c) {
   // MFCC branch: mel power spectrogram of y, dB (ref = max), DCT, delta.
   const MatCF d = stft(y, c.stft);
   f.n_frames = d.rows;
-  f.melspec = apply_filterbank(mel_filterbank(c.sr, c.stft.n_fft, c.mel), magnitude(d, 2.0));
+  f.melspec = apply_filterbank_power(mel_filterbank(c.sr, c.stft.n_fft, c.mel), d);
   f.melspec_db = power_to_db(f.melspec, c.db, &f.melspec_ref_max);
   f.mfcc = mfcc(f.melspec_db, c.mfcc);
   f.mfcc_delta = delta(f.mfcc, c.delta);
@@ -68,8 +68,7 @@ Features extract_features(std::span<const float> y, const FeatureConfig& c) {
   f.y_percussive = std::move(hp.percussive);
   // Chroma of y_h: tuning (piptrack on |STFT(y_h)|), CQT, chroma.
   if (c.estimate_tuning) {
-    const MatF sh = magnitude(stft(f.y_harmonic, c.stft), 1.0);
-    f.tuning = estimate_tuning(sh, c.sr, c.stft.n_fft, c.tuning_est);
+    f.tuning = estimate_tuning_stft(f.y_harmonic, c.stft, c.sr, c.tuning_est);
   } else {
     f.tuning = c.tuning;
   }

@@ -9,21 +9,26 @@
 
 #include "m2c/audio/spectral.h"
 #include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
+#include "stft_impl.h"
 
 namespace m2c::audio {
 
-// s: (T, K) float32 magnitudes.
-Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c) {
-  const int64_t K = s.cols;
-  M2C_CHECK(K == n_fft / 2 + 1, "piptrack: ", K, " bins do not match n_fft ", n_fft);
-  const double fmin = std::max(c.fmin, 0.0), fmax = std::min(c.fmax, sr / 2);
-  const std::vector<double> freqs = linspace(0.0, sr / 2, K);
-  const float tiny = std::numeric_limits<float>::min();
-  const float thr = static_cast<float>(c.threshold);
-  Pitches out;
-  std::vector<float> masked(static_cast<size_t>(K));
-  for (int64_t t = 0; t < s.rows; ++t) {
-    const float* x = s.row(t);
+namespace {
+
+// The per-frame part of piptrack: peaks of one magnitude frame x (K bins) appended to out.
+struct PeakPicker {
+  std::vector<double> freqs;
+  double fmin, fmax, sr;
+  int n_fft;
+  float thr, tiny;
+
+  PeakPicker(int64_t K, double sr_, int n_fft_, const PiptrackConfig& c)
+      : freqs(linspace(0.0, sr_ / 2, K)), fmin(std::max(c.fmin, 0.0)), fmax(std::min(c.fmax, sr_ / 2)), sr(sr_),
+        n_fft(n_fft_), thr(static_cast<float>(c.threshold)), tiny(std::numeric_limits<float>::min()) {}
+
+  void frame(const float* x, int64_t K, std::vector<float>& masked, Pitches& out) const {
+    masked.resize(static_cast<size_t>(K));
     float mx = -std::numeric_limits<float>::infinity();
     for (int64_t k = 0; k < K; ++k) mx = std::max(mx, x[k]);
     const float ref = thr * mx;
@@ -45,7 +50,56 @@ Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c) {
       out.mag.push_back(x[k] + dskew);
     }
   }
+};
+
+Pitches concat_parts(const std::vector<Pitches>& parts) {
+  Pitches out;
+  size_t n = 0;
+  for (const Pitches& part : parts) n += part.freq.size();
+  out.freq.reserve(n);
+  out.mag.reserve(n);
+  for (const Pitches& part : parts) {
+    out.freq.insert(out.freq.end(), part.freq.begin(), part.freq.end());
+    out.mag.insert(out.mag.end(), part.mag.begin(), part.mag.end());
+  }
   return out;
+}
+
+}  // namespace
+
+// s: (T, K) float32 magnitudes.
+Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c) {
+  const int64_t K = s.cols;
+  M2C_CHECK(K == n_fft / 2 + 1, "piptrack: ", K, " bins do not match n_fft ", n_fft);
+  const PeakPicker pick(K, sr, n_fft, c);
+  // Frames in fixed blocks (independent of the thread count), peaks concatenated in frame order.
+  const int64_t block = 64;
+  const int64_t n_blocks = (s.rows + block - 1) / block;
+  std::vector<Pitches> parts(static_cast<size_t>(n_blocks));
+  M2C_PARALLEL_FOR
+  for (int64_t bi = 0; bi < n_blocks; ++bi) {
+    std::vector<float> masked;
+    for (int64_t t = bi * block; t < std::min(s.rows, (bi + 1) * block); ++t) pick.frame(s.row(t), K, masked, parts[bi]);
+  }
+  return concat_parts(parts);
+}
+
+// y: (N,) -> peaks of stft_magnitude(y, sc, 1), frame by frame (no magnitude spectrogram stored).
+Pitches stft_piptrack(std::span<const float> y, const StftConfig& sc, double sr, const PiptrackConfig& c) {
+  const int64_t K = sc.n_fft / 2 + 1;
+  const PeakPicker pick(K, sr, sc.n_fft, c);
+  std::vector<Pitches> parts(static_cast<size_t>(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), sc)));
+  detail::stft_for_each_frame(y, sc, [&](int64_t t, const std::complex<double>* f) {
+    thread_local std::vector<float> mag, masked;
+    mag.resize(static_cast<size_t>(K));
+    const double* fd = reinterpret_cast<const double*>(f);
+    for (int64_t k = 0; k < K; ++k) {  // stft_magnitude's values
+      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
+      mag[k] = static_cast<float>(std::sqrt(re * re + im * im));
+    }
+    pick.frame(mag.data(), K, masked, parts[t]);
+  });
+  return concat_parts(parts);
 }
 
 namespace {
@@ -61,7 +115,15 @@ float median_f32(std::vector<float> v) {
 }  // namespace
 
 double estimate_tuning(const MatF& s, double sr, int n_fft, const TuningConfig& c, int64_t* n_pitches) {
-  const Pitches p = piptrack(s, sr, n_fft, c.piptrack);
+  return tuning_from_pitches(piptrack(s, sr, n_fft, c.piptrack), c, n_pitches);
+}
+
+double estimate_tuning_stft(std::span<const float> y, const StftConfig& sc, double sr, const TuningConfig& c,
+                            int64_t* n_pitches) {
+  return tuning_from_pitches(stft_piptrack(y, sc, sr, c.piptrack), c, n_pitches);
+}
+
+double tuning_from_pitches(const Pitches& p, const TuningConfig& c, int64_t* n_pitches) {
   std::vector<float> mags;
   for (size_t i = 0; i < p.freq.size(); ++i)
     if (p.freq[i] > 0) mags.push_back(p.mag[i]);

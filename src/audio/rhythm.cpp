@@ -84,22 +84,18 @@ OnsetResult onset_strength(std::span<const float> y, double sr, const OnsetConfi
   M2C_CHECK(c.max_size == 1 && !c.detrend, "onset_strength: only max_size 1 without detrending");
   M2C_CHECK(c.aggregate == "median" || c.aggregate == "mean", "onset_strength: unsupported aggregate '",
             c.aggregate, "'");
-  MatCF own;
-  if (!pre) {
-    own = stft(y, c.stft);
-    pre = &own;
-  }
-  const MatF power = magnitude(*pre, 2.0);
   const MatF fb = mel_filterbank(sr, c.stft.n_fft, c.mel);
   OnsetResult r;
-  r.mel_db = power_to_db(apply_filterbank(fb, power), c.db);  // (T, n_mels)
+  // (T, n_mels) power mel spectrogram in dB; the STFT and power spectrogram are not stored.
+  r.mel_db = power_to_db(pre ? apply_filterbank_power(fb, *pre) : stft_filterbank_power(y, c.stft, fb), c.db);
   const int64_t T = r.mel_db.rows, M = r.mel_db.cols;
   const int64_t lag = c.lag;
   const int64_t n_flux = std::max<int64_t>(0, T - lag);
   std::vector<float> agg(static_cast<size_t>(n_flux), 0.0f);
   M2C_PARALLEL_FOR
   for (int64_t t = 0; t < n_flux; ++t) {
-    std::vector<float> f(static_cast<size_t>(M));
+    thread_local std::vector<float> f;
+    f.resize(static_cast<size_t>(M));
     const float* a = r.mel_db.row(t + lag);
     const float* b = r.mel_db.row(t);
     for (int64_t m = 0; m < M; ++m) f[m] = std::max(0.0f, a[m] - b[m]);
@@ -120,51 +116,76 @@ OnsetResult onset_strength(std::span<const float> y, double sr, const OnsetConfi
   return r;
 }
 
+namespace {
+
+// The padded envelope, window and FFT size of an autocorrelation tempogram; rows(t0, t1, out)
+// writes frames [t0, t1) (row-major, win columns) in parallel over frames.
+class TempogramRows {
+ public:
+  TempogramRows(std::span<const float> env, const TempogramConfig& c) : c_(c), n_(static_cast<int64_t>(env.size())) {
+    M2C_CHECK(c.window == "hann", "tempogram: unsupported window '", c.window, "'");
+    M2C_CHECK(c.norm == "inf" || c.norm == "none", "tempogram: unsupported norm '", c.norm, "'");
+    win_ = c.win_length;
+    M2C_CHECK(n_ >= 1, "tempogram: empty onset envelope");
+    // np.pad(env, win//2, mode='linear_ramp', end_values=0), float32.
+    const int64_t h = c.center ? win_ / 2 : 0;
+    pad_.resize(static_cast<size_t>(n_ + 2 * h));
+    const double sl = static_cast<double>(env[0]) / static_cast<double>(h > 0 ? h : 1);
+    const double sr = static_cast<double>(env[n_ - 1]) / static_cast<double>(h > 0 ? h : 1);
+    for (int64_t j = 0; j < h; ++j) {
+      pad_[j] = static_cast<float>(static_cast<double>(j) * sl);
+      pad_[n_ + 2 * h - 1 - j] = static_cast<float>(static_cast<double>(j) * sr);
+    }
+    std::copy(env.begin(), env.end(), pad_.begin() + h);
+    frames_ = c.center ? n_ : std::max<int64_t>(0, n_ - win_ + 1);
+    M2C_CHECK(static_cast<int64_t>(pad_.size()) >= win_, "tempogram: ", n_, " frames are fewer than win_length ", win_);
+    w_ = get_window("hann", static_cast<int>(win_));
+    nfft_ = 1;
+    while (nfft_ < 2 * win_ - 1) nfft_ *= 2;  // any n >= 2 win - 1 gives the exact linear autocorrelation
+  }
+  int64_t frames() const { return frames_; }
+  int64_t win() const { return win_; }
+  // out: (t1 - t0, win) row-major.
+  void rows(int64_t t0, int64_t t1, double* out) const {
+    const double inv = 1.0 / nfft_;
+    M2C_PARALLEL_FOR
+    for (int64_t t = t0; t < t1; ++t) {
+      RealFft& fft = thread_real_fft(nfft_);
+      double* x = fft.time();
+      for (int64_t j = 0; j < win_; ++j) x[j] = static_cast<double>(pad_[t + j]) * w_[j];
+      std::fill(x + win_, x + nfft_, 0.0);
+      fft.forward();
+      std::complex<double>* f = fft.freq();
+      for (int k = 0; k <= nfft_ / 2; ++k) f[k] = std::norm(f[k]);
+      fft.inverse();
+      double* o = out + (t - t0) * win_;
+      double mx = 0.0;
+      for (int64_t k = 0; k < win_; ++k) {
+        o[k] = x[k] * inv;
+        mx = std::max(mx, std::abs(o[k]));
+      }
+      if (c_.norm == "inf") {
+        const double len = mx < std::numeric_limits<double>::min() ? 1.0 : mx;
+        for (int64_t k = 0; k < win_; ++k) o[k] /= len;
+      }
+    }
+  }
+
+ private:
+  TempogramConfig c_;
+  int64_t n_, win_ = 0, frames_ = 0;
+  int nfft_ = 1;
+  std::vector<float> pad_;
+  std::vector<double> w_;
+};
+
+}  // namespace
+
 // env: (T,) -> (T, win) float64.
 MatD tempogram(std::span<const float> env, const TempogramConfig& c) {
-  M2C_CHECK(c.window == "hann", "tempogram: unsupported window '", c.window, "'");
-  M2C_CHECK(c.norm == "inf" || c.norm == "none", "tempogram: unsupported norm '", c.norm, "'");
-  const int64_t n = static_cast<int64_t>(env.size());
-  const int64_t win = c.win_length;
-  M2C_CHECK(n >= 1, "tempogram: empty onset envelope");
-  // np.pad(env, win//2, mode='linear_ramp', end_values=0), float32.
-  const int64_t h = c.center ? win / 2 : 0;
-  std::vector<float> pad(static_cast<size_t>(n + 2 * h));
-  const double sl = static_cast<double>(env[0]) / static_cast<double>(h > 0 ? h : 1);
-  const double sr = static_cast<double>(env[n - 1]) / static_cast<double>(h > 0 ? h : 1);
-  for (int64_t j = 0; j < h; ++j) {
-    pad[j] = static_cast<float>(static_cast<double>(j) * sl);
-    pad[n + 2 * h - 1 - j] = static_cast<float>(static_cast<double>(j) * sr);
-  }
-  std::copy(env.begin(), env.end(), pad.begin() + h);
-  const int64_t frames = c.center ? n : std::max<int64_t>(0, n - win + 1);
-  M2C_CHECK(static_cast<int64_t>(pad.size()) >= win, "tempogram: ", n, " frames are fewer than win_length ", win);
-  const std::vector<double> w = get_window("hann", static_cast<int>(win));
-  int nfft = 1;
-  while (nfft < 2 * win - 1) nfft *= 2;  // any n >= 2 win - 1 gives the exact linear autocorrelation
-  MatD out(frames, win);
-  const double inv = 1.0 / nfft;
-  M2C_PARALLEL_FOR
-  for (int64_t t = 0; t < frames; ++t) {
-    RealFft& fft = thread_real_fft(nfft);
-    double* x = fft.time();
-    for (int64_t j = 0; j < win; ++j) x[j] = static_cast<double>(pad[t + j]) * w[j];
-    std::fill(x + win, x + nfft, 0.0);
-    fft.forward();
-    std::complex<double>* f = fft.freq();
-    for (int k = 0; k <= nfft / 2; ++k) f[k] = std::norm(f[k]);
-    fft.inverse();
-    double* o = out.row(t);
-    double mx = 0.0;
-    for (int64_t k = 0; k < win; ++k) {
-      o[k] = x[k] * inv;
-      mx = std::max(mx, std::abs(o[k]));
-    }
-    if (c.norm == "inf") {
-      const double len = mx < std::numeric_limits<double>::min() ? 1.0 : mx;
-      for (int64_t k = 0; k < win; ++k) o[k] /= len;
-    }
-  }
+  const TempogramRows tr(env, c);
+  MatD out(tr.frames(), tr.win());
+  tr.rows(0, tr.frames(), out.v.data());
   return out;
 }
 
@@ -175,12 +196,21 @@ TempoResult estimate_tempo(std::span<const float> env, double sr, const BeatConf
   M2C_CHECK(win >= 2, "tempo: ac_size ", c.ac_size, " s is shorter than two frames");
   TempogramConfig tc;
   tc.win_length = win;
-  const MatD tg = tempogram(env, tc);
+  // Time average of the tempogram, accumulated in frame order block by block (no T x win array).
+  const TempogramRows rows(env, tc);
   TempoResult r;
   r.tg_mean.assign(static_cast<size_t>(win), 0.0);
-  for (int64_t t = 0; t < tg.rows; ++t)
-    for (int k = 0; k < win; ++k) r.tg_mean[k] += tg(t, k);
-  for (double& v : r.tg_mean) v /= static_cast<double>(tg.rows);
+  const int64_t block = 256;
+  std::vector<double> buf(static_cast<size_t>(block * win));
+  for (int64_t t0 = 0; t0 < rows.frames(); t0 += block) {
+    const int64_t t1 = std::min(rows.frames(), t0 + block);
+    rows.rows(t0, t1, buf.data());
+    for (int64_t t = t0; t < t1; ++t) {
+      const double* row = buf.data() + (t - t0) * win;
+      for (int k = 0; k < win; ++k) r.tg_mean[k] += row[k];
+    }
+  }
+  for (double& v : r.tg_mean) v /= static_cast<double>(rows.frames());
   std::vector<double> bpms(static_cast<size_t>(win));
   bpms[0] = std::numeric_limits<double>::infinity();
   for (int k = 1; k < win; ++k) bpms[k] = 60.0 * sr / (static_cast<double>(c.hop_length) * k);

@@ -9,6 +9,7 @@
 #include <limits>
 
 #include "m2c/audio/fft.h"
+#include "stft_impl.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
 
@@ -16,7 +17,6 @@ namespace m2c::audio {
 
 namespace {
 constexpr double kPi = 3.141592653589793;
-constexpr float kTinyF = std::numeric_limits<float>::min();  // numpy finfo(float32).tiny
 }  // namespace
 
 std::vector<double> linspace(double start, double stop, int64_t num) {
@@ -59,7 +59,7 @@ int64_t stft_frames(int64_t n_samples, const StftConfig& c) {
   return 1 + (n_samples - c.n_fft) / c.hop_length;
 }
 
-namespace {
+namespace detail {
 
 void check_stft_config(const StftConfig& c) {
   M2C_CHECK(c.n_fft >= 2 && c.hop_length >= 1, "stft: bad n_fft ", c.n_fft, " / hop ", c.hop_length);
@@ -69,8 +69,7 @@ void check_stft_config(const StftConfig& c) {
             c.pad_mode, "'");
 }
 
-// Window of win_length, zero-padded at the centre to n_fft (librosa util.pad_center).
-std::vector<double> padded_window(const StftConfig& c) {
+std::vector<double> stft_window(const StftConfig& c) {
   const std::vector<double> w = get_window(c.window, c.win_length);
   std::vector<double> out(static_cast<size_t>(c.n_fft), 0.0);
   const int lpad = (c.n_fft - c.win_length) / 2;
@@ -78,44 +77,18 @@ std::vector<double> padded_window(const StftConfig& c) {
   return out;
 }
 
-}  // namespace
+}  // namespace detail
 
 // y: (N,) float32 -> (T, n_fft/2+1) complex64.
 MatCF stft(std::span<const float> y, const StftConfig& c) {
-  check_stft_config(c);
-  const int64_t n = static_cast<int64_t>(y.size());
-  M2C_CHECK(n >= 1, "stft: empty signal");
-  const int64_t frames = stft_frames(n, c);
+  detail::check_stft_config(c);
   const int64_t bins = c.n_fft / 2 + 1;
-  const std::vector<double> w = padded_window(c);
-  const int64_t off = c.center ? c.n_fft / 2 : 0;
-  const bool reflect = c.pad_mode == "reflect";
-  MatCF out(frames, bins);
-  M2C_PARALLEL_FOR
-  for (int64_t t = 0; t < frames; ++t) {
-    RealFft& fft = thread_real_fft(c.n_fft);
-    double* in = fft.time();
-    const int64_t start = t * c.hop_length - off;
-    if (start >= 0 && start + c.n_fft <= n) {  // interior frame: no padding
-      const float* src = y.data() + start;
-      for (int j = 0; j < c.n_fft; ++j) in[j] = w[j] * static_cast<double>(src[j]);
-    } else {
-      for (int j = 0; j < c.n_fft; ++j) {
-        const int64_t i = start + j;
-        float s;
-        if (i >= 0 && i < n) {
-          s = y[i];
-        } else {
-          s = reflect ? y[reflect_index(i, n)] : 0.0f;
-        }
-        in[j] = w[j] * static_cast<double>(s);
-      }
-    }
-    fft.forward();
-    const std::complex<double>* f = fft.freq();
+  MatCF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), bins);
+  detail::stft_for_each_frame(y, c, [&](int64_t t, const std::complex<double>* f) {
     ComplexF* o = out.row(t);
-    for (int64_t k = 0; k < bins; ++k) o[k] = ComplexF(static_cast<float>(f[k].real()), static_cast<float>(f[k].imag()));
-  }
+    for (int64_t k = 0; k < bins; ++k)
+      o[k] = ComplexF(static_cast<float>(f[k].real()), static_cast<float>(f[k].imag()));
+  });
   return out;
 }
 
@@ -133,56 +106,36 @@ MatF magnitude(const MatCF& d, double power) {
   return out;
 }
 
+// y: (N,) -> (T, n_fft/2+1) float32 = magnitude(stft(y, c), power), without the complex matrix.
+MatF stft_magnitude(std::span<const float> y, const StftConfig& c, double power) {
+  M2C_CHECK(power == 1.0 || power == 2.0, "stft_magnitude: power must be 1 or 2, got ", power);
+  detail::check_stft_config(c);
+  const int64_t bins = c.n_fft / 2 + 1;
+  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), bins);
+  const bool square = power == 2.0;
+  detail::stft_for_each_frame(y, c, [&](int64_t t, const std::complex<double>* f) {
+    const double* fd = reinterpret_cast<const double*>(f);
+    float* o = out.row(t);
+    for (int64_t k = 0; k < bins; ++k) {
+      // complex64 rounding as stft(), then magnitude()'s double hypot rounded once
+      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
+      const float m = static_cast<float>(std::sqrt(re * re + im * im));
+      o[k] = square ? m * m : m;
+    }
+  });
+  return out;
+}
+
 // d: (T, n_fft/2+1) -> (length,) float32.
 std::vector<float> istft(const MatCF& d, const StftConfig& c, int64_t length) {
-  check_stft_config(c);
-  const int64_t frames = d.rows;
+  detail::check_stft_config(c);
   const int64_t bins = c.n_fft / 2 + 1;
   M2C_CHECK(d.cols == bins, "istft: got ", d.cols, " bins, n_fft ", c.n_fft, " needs ", bins);
-  M2C_CHECK(frames >= 1, "istft: no frames");
-  const std::vector<double> w = padded_window(c);
-  const int64_t n_out = c.n_fft + c.hop_length * (frames - 1);
-  std::vector<float> y(static_cast<size_t>(n_out), 0.0f);
-  std::vector<float> wss(static_cast<size_t>(n_out), 0.0f);
-  // Inverse FFTs in parallel over blocks of frames, overlap-add in frame order (per sample the
-  // float32 additions happen in increasing t, as in librosa's loop).
-  const int64_t block = 128;
-  std::vector<double> tmp(static_cast<size_t>(block * c.n_fft));
-  const double inv_n = 1.0 / c.n_fft;
-  for (int64_t b0 = 0; b0 < frames; b0 += block) {
-    const int64_t b1 = std::min(frames, b0 + block);
-    M2C_PARALLEL_FOR
-    for (int64_t t = b0; t < b1; ++t) {
-      RealFft& fft = thread_real_fft(c.n_fft);
-      const ComplexF* r = d.row(t);
-      std::complex<double>* f = fft.freq();
-      for (int64_t k = 0; k < bins; ++k) f[k] = std::complex<double>(r[k].real(), r[k].imag());
-      fft.inverse();
-      const double* x = fft.time();
-      double* o = tmp.data() + (t - b0) * c.n_fft;
-      for (int j = 0; j < c.n_fft; ++j) o[j] = w[j] * (x[j] * inv_n);
-    }
-    for (int64_t t = b0; t < b1; ++t) {
-      const double* o = tmp.data() + (t - b0) * c.n_fft;
-      float* dst = y.data() + t * c.hop_length;
-      float* ws = wss.data() + t * c.hop_length;
-      for (int j = 0; j < c.n_fft; ++j) {
-        dst[j] = static_cast<float>(static_cast<double>(dst[j]) + o[j]);
-        ws[j] = static_cast<float>(static_cast<double>(ws[j]) + w[j] * w[j]);
-      }
-    }
-  }
-  for (int64_t i = 0; i < n_out; ++i)
-    if (wss[i] > kTinyF) y[i] /= wss[i];
-  std::vector<float> out;
-  if (c.center) {
-    const int64_t h = c.n_fft / 2;
-    if (n_out > 2 * h) out.assign(y.begin() + h, y.end() - h);
-  } else {
-    out = std::move(y);
-  }
-  if (length >= 0) out.resize(static_cast<size_t>(length), 0.0f);
-  return out;
+  auto out = detail::istft_multi<1>(d.rows, c, length, [&](int64_t t, std::complex<double>* const* f) {
+    const ComplexF* r = d.row(t);
+    for (int64_t k = 0; k < bins; ++k) f[0][k] = std::complex<double>(r[k].real(), r[k].imag());
+  });
+  return std::move(out[0]);
 }
 
 double hz_to_mel(double hz, bool htk) {
@@ -233,11 +186,11 @@ MatF mel_filterbank(double sr, int n_fft, const MelConfig& c) {
   return fb;
 }
 
-// fb: (M, K), s: (T, K) -> (T, M).
-MatF apply_filterbank(const MatF& fb, const MatF& s) {
-  M2C_CHECK(fb.cols == s.cols, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", s.cols);
-  // Non-zero range of each filter, so the product skips the zeros.
-  std::vector<int64_t> lo(fb.rows, 0), hi(fb.rows, 0);
+namespace {
+// Non-zero range [lo, hi) of each filter row, so the product skips the zeros.
+void filter_ranges(const MatF& fb, std::vector<int64_t>& lo, std::vector<int64_t>& hi) {
+  lo.assign(static_cast<size_t>(fb.rows), 0);
+  hi.assign(static_cast<size_t>(fb.rows), 0);
   for (int64_t m = 0; m < fb.rows; ++m) {
     int64_t a = 0, b = -1;
     for (int64_t k = 0; k < fb.cols; ++k)
@@ -248,6 +201,67 @@ MatF apply_filterbank(const MatF& fb, const MatF& s) {
     lo[m] = a;
     hi[m] = b + 1;
   }
+}
+}  // namespace
+
+// fb: (M, K), d: (T, K) complex64 -> (T, M) = apply_filterbank(fb, magnitude(d, 2)), fused per frame.
+MatF apply_filterbank_power(const MatF& fb, const MatCF& d) {
+  M2C_CHECK(fb.cols == d.cols, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", d.cols);
+  std::vector<int64_t> lo, hi;
+  filter_ranges(fb, lo, hi);
+  MatF out(d.rows, fb.rows);
+  M2C_PARALLEL_FOR
+  for (int64_t t = 0; t < d.rows; ++t) {
+    thread_local std::vector<float> x;
+    x.resize(static_cast<size_t>(d.cols));
+    const float* dv = reinterpret_cast<const float*>(d.row(t));
+    for (int64_t k = 0; k < d.cols; ++k) {
+      const double re = dv[2 * k], im = dv[2 * k + 1];
+      const float m = static_cast<float>(std::sqrt(re * re + im * im));
+      x[k] = m * m;
+    }
+    for (int64_t m = 0; m < fb.rows; ++m) {
+      const float* f = fb.row(m);
+      double acc = 0.0;
+      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(f[k]) * x[k];
+      out(t, m) = static_cast<float>(acc);
+    }
+  }
+  return out;
+}
+
+// y: (N,) -> (T, M) = apply_filterbank(fb, stft_magnitude(y, c, 2)), fused per frame.
+MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const MatF& fb) {
+  detail::check_stft_config(c);
+  const int64_t bins = c.n_fft / 2 + 1;
+  M2C_CHECK(fb.cols == bins, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", bins);
+  std::vector<int64_t> lo, hi;
+  filter_ranges(fb, lo, hi);
+  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), fb.rows);
+  detail::stft_for_each_frame(y, c, [&](int64_t t, const std::complex<double>* f) {
+    thread_local std::vector<float> x;
+    x.resize(static_cast<size_t>(bins));
+    const double* fd = reinterpret_cast<const double*>(f);
+    for (int64_t k = 0; k < bins; ++k) {
+      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
+      const float m = static_cast<float>(std::sqrt(re * re + im * im));
+      x[k] = m * m;
+    }
+    for (int64_t m = 0; m < fb.rows; ++m) {
+      const float* w = fb.row(m);
+      double acc = 0.0;
+      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(w[k]) * x[k];
+      out(t, m) = static_cast<float>(acc);
+    }
+  });
+  return out;
+}
+
+// fb: (M, K), s: (T, K) -> (T, M).
+MatF apply_filterbank(const MatF& fb, const MatF& s) {
+  M2C_CHECK(fb.cols == s.cols, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", s.cols);
+  std::vector<int64_t> lo, hi;
+  filter_ranges(fb, lo, hi);
   MatF out(s.rows, fb.rows);
   M2C_PARALLEL_FOR
   for (int64_t t = 0; t < s.rows; ++t) {

@@ -108,6 +108,43 @@ void EmaCodebook::init_from(const Tensor& x, Rng& rng) {
   restore();
 }
 
+void EmaCodebook::random_rows_partial(const Tensor& x, int64_t row0, int64_t owned, int64_t rows_global,
+                                      Rng& rng, double* out) const {
+  const int64_t M = rows_global, D = cfg.emb_width, K = cfg.k_bins;
+  M2C_CHECK(x.ndim() == 2 && x.dim(1) == D && M >= 1 && row0 >= 0 && owned >= 0 && owned <= x.dim(0) &&
+                row0 + owned <= M,
+            "EmaCodebook: shard rows ", x.shape().str(), " at ", row0, " (", owned, " owned) do not fit ", M,
+            " global rows of width ", D);
+  // The same draws, in the same order, as random_rows on the (M, D) global rows.
+  std::vector<float> noise;
+  int64_t R = M;
+  if (M < K) {
+    const int64_t reps = (K + M - 1) / M;
+    R = reps * M;
+    noise.resize(static_cast<size_t>(R * D));
+    const double sd = 0.01 / std::sqrt(static_cast<double>(D));
+    for (auto& v : noise) v = static_cast<float>(rng.normal() * sd);
+  }
+  std::vector<int64_t> perm(R);
+  std::iota(perm.begin(), perm.end(), 0);
+  for (int64_t i = 0; i < K; ++i) {
+    const int64_t j = i + static_cast<int64_t>(rng.randint(static_cast<uint64_t>(R - i)));
+    std::swap(perm[i], perm[j]);
+  }
+  const float* s = x.data();
+  for (int64_t i = 0; i < K; ++i) {
+    const int64_t g = perm[i] % M;  // the global row behind tiled row perm[i]
+    double* o = out + i * D;
+    if (g < row0 || g >= row0 + owned) {
+      std::fill(o, o + D, 0.0);
+      continue;
+    }
+    const float* row = s + (g - row0) * D;
+    for (int64_t d = 0; d < D; ++d)
+      o[d] = noise.empty() ? row[d] : static_cast<float>(row[d] + noise[perm[i] * D + d]);
+  }
+}
+
 void EmaCodebook::restore() {
   k_sum = k.data().clone();
   k_elem = Tensor::ones(Shape{cfg.k_bins});
@@ -140,14 +177,18 @@ void EmaCodebook::ema_update(const Tensor& x, const IndexTensor& codes, const Te
     cnt[c] += 1.f;
     for (int64_t d = 0; d < D; ++d) sum_new[c * D + d] += xs[i * D + d];
   }
+  ema_apply(sum_new.data(), cnt.data(), k_rand.data());
+}
+
+void EmaCodebook::ema_apply(const float* sum_new, const float* cnt, const float* kr) {
+  const int64_t D = cfg.emb_width, K = cfg.k_bins;
   const float mu = static_cast<float>(cfg.mu), omu = static_cast<float>(1.0 - cfg.mu);
-  ema_mix(k_sum.data(), sum_new.data(), K * D, mu, omu);
-  ema_mix(k_elem.data(), cnt.data(), K, mu, omu);
+  ema_mix(k_sum.data(), sum_new, K * D, mu, omu);
+  ema_mix(k_elem.data(), cnt, K, mu, omu);
   const Tensor old_k = k.data().clone();
   float* kk = k.data().data();
   const float* ks = k_sum.data();
   const float* ke = k_elem.data();
-  const float* kr = k_rand.data();
   double usage = 0, used_curr = 0, total = 0, entropy = 0, dk = 0;
   for (int64_t j = 0; j < K; ++j) {
     const bool alive = ke[j] >= cfg.threshold;
@@ -187,15 +228,32 @@ Tensor EmaCodebook::decode(const IndexTensor& codes) const {
   return out;
 }
 
-EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng) {
+EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng, const Shard* shard) {
   M2C_CHECK(z_e.ndim() == 3 && z_e.dim(1) == cfg.emb_width, "EmaCodebook: z_e ", z_e.shape().str(),
             " is not (N, ", cfg.emb_width, ", T)");
   const int64_t N = z_e.dim(0), D = z_e.dim(1), T = z_e.dim(2);
   const Var xt = ops::permute(z_e, {0, 2, 1});  // (N, T, D)
   const Tensor rows = xt.data().reshape(Shape{N * T, D});
+  const bool dp = training && shard && shard->active();
+  const int64_t K = cfg.k_bins;
+  if (dp)
+    M2C_CHECK(shard->allreduce_sum && shard->owned >= 0 && shard->owned <= N && shard->sample0 >= 0 &&
+                  shard->sample0 + shard->owned <= shard->global,
+              "EmaCodebook: shard of ", shard->owned, " samples at ", shard->sample0, " of ", shard->global,
+              " does not fit a batch of ", N);
+  const int64_t row0 = dp ? shard->sample0 * T : 0, owned = dp ? shard->owned * T : 0;
   if (training && !init_) {
     M2C_CHECK(rng, "EmaCodebook: training needs an Rng (codebook initialisation)");
-    init_from(rows, *rng);
+    if (dp) {  // k = random_rows of the global first batch
+      std::vector<double> kb(static_cast<size_t>(K * D));
+      random_rows_partial(rows, row0, owned, shard->global * T, *rng, kb.data());
+      shard->allreduce_sum(kb);
+      float* kk = k.data().data();
+      for (int64_t i = 0; i < K * D; ++i) kk[i] = static_cast<float>(kb[i]);
+      restore();
+    } else {
+      init_from(rows, *rng);
+    }
   }
   ops::VqResult vq = ops::vector_quantize(xt, k.data());
   Result r;
@@ -212,7 +270,46 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
     last.prenorm = std::sqrt(ss) / std::sqrt(double(N * T * D));
     last.fit = fit / double(N * T);
   }
-  if (training) {
+  if (training && dp) {
+    r.z_q = ops::permute(vq.z_q, {0, 2, 1});
+    M2C_CHECK(rng, "EmaCodebook: training needs an Rng (dead-code reset)");
+    autograd::NoGradGuard ng;
+    // One allreduce of [per-code sums (K, D) | counts (K) | dead-code rows (K, D) | sum x, sum x^2,
+    // sum of squared distances] over the owned rows of every process.
+    std::vector<double> buf(static_cast<size_t>(2 * K * D + K + 3), 0.0);
+    double* sums = buf.data();
+    double* cnt = sums + K * D;
+    double* krand = cnt + K;
+    double* st = krand + K * D;
+    const float* x = rows.data();
+    const float* q = vq.z_q.data().data();
+    const int64_t* codes = vq.codes.data();
+    for (int64_t i = 0; i < owned; ++i) {
+      const int64_t c = codes[i];
+      M2C_CHECK(c >= 0 && c < K, "EmaCodebook: code ", c, " out of [0, ", K, ")");
+      cnt[c] += 1.0;
+      for (int64_t d = 0; d < D; ++d) {
+        const double v = x[i * D + d], e = x[i * D + d] - q[i * D + d];
+        sums[c * D + d] += v;
+        st[0] += v;
+        st[1] += v * v;
+        st[2] += e * e;
+      }
+    }
+    random_rows_partial(rows, row0, owned, shard->global * T, *rng, krand);
+    shard->allreduce_sum(buf);
+    std::vector<float> sum_f(static_cast<size_t>(K * D)), cnt_f(static_cast<size_t>(K)),
+        krand_f(static_cast<size_t>(K * D));
+    for (int64_t i = 0; i < K * D; ++i) {
+      sum_f[i] = static_cast<float>(sums[i]);
+      krand_f[i] = static_cast<float>(krand[i]);
+    }
+    for (int64_t j = 0; j < K; ++j) cnt_f[j] = static_cast<float>(cnt[j]);
+    const double n = static_cast<double>(shard->global * T * D), mean = st[0] / n;
+    last.prenorm = std::sqrt(std::max(0.0, st[1] - n * mean * mean) / n);
+    last.fit = st[2] / static_cast<double>(shard->global * T);
+    ema_apply(sum_f.data(), cnt_f.data(), krand_f.data());
+  } else if (training) {
     r.z_q = ops::permute(vq.z_q, {0, 2, 1});  // straight-through to the encoder
     M2C_CHECK(rng, "EmaCodebook: training needs an Rng (dead-code reset)");
     autograd::NoGradGuard ng;

@@ -166,7 +166,14 @@ CrossCondGpt::Features CrossCondGpt::base_forward(const GptBatch& b, const nn::F
     Tensor eps = b.eps;
     if (!eps.defined()) {
       M2C_CHECK(ctx.rng, "smgpt: residual sampling needs an Rng");
-      eps = Tensor::randn(Shape{B, t, C}, *ctx.rng);
+      if (b.shard.active()) {  // the global batch's draws, this shard's rows
+        M2C_CHECK(b.shard.sample0 >= 0 && b.shard.sample0 + B <= b.shard.global, "smgpt: shard of ", B,
+                  " samples at ", b.shard.sample0, " exceeds the global batch ", b.shard.global);
+        const Tensor all = Tensor::randn(Shape{b.shard.global, t, C}, *ctx.rng);
+        eps = Tensor::from_data(Shape{B, t, C}, all.data() + b.shard.sample0 * t * C);
+      } else {
+        eps = Tensor::randn(Shape{B, t, C}, *ctx.rng);
+      }
     }
     const Var ev(eps);
     Var z;
@@ -191,7 +198,7 @@ CrossCondGpt::Features CrossCondGpt::base_forward(const GptBatch& b, const nn::F
   Var h = ops::add(x, pos);
   if (ctx.training && cfg_.embd_pdrop > 0.f) {
     M2C_CHECK(ctx.rng, "smgpt: training with dropout needs an Rng");
-    h = ops::dropout(h, cfg_.embd_pdrop, *ctx.rng, true);
+    h = ops::dropout(h, cfg_.embd_pdrop, *ctx.rng, true, static_cast<uint64_t>(ctx.sample0 * 3 * t * C));
   }
   const Tensor mask = ops::block_causal_mask(t, 3);
   for (const auto& blk : base_blocks) h = blk.forward(h, mask, ctx);
@@ -203,7 +210,8 @@ CrossCondGpt::Features CrossCondGpt::base_forward(const GptBatch& b, const nn::F
 GptOutput CrossCondGpt::forward(const GptBatch& b, Rng& rng, float w_kl) {
   check_batch(b, true);
   const int64_t t = b.x_up.shape()[1];
-  const nn::ForwardCtx ctx = this->ctx(rng);
+  nn::ForwardCtx ctx = this->ctx(rng);
+  if (b.shard.active()) ctx.sample0 = b.shard.sample0;
   const Features f = base_forward(b, ctx, true);
   GptOutput out;
   out.logits_up = head_up.forward(ops::slice(f.x, 1, t, 2 * t));

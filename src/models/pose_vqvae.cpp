@@ -168,7 +168,7 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
       const Tensor xh = ntc_to_nct(take_joints(x, h.joints, h.n));  // (B, C, T)
       const Var xv(xh);
       const Var z = h.m->encoder.forward(xv);
-      EmaCodebook::Result q = h.m->bottleneck.forward(z, train, &rng);
+      EmaCodebook::Result q = h.m->bottleneck.forward(z, train, &rng, &batch.shard);
       const Var y = h.m->decoder.forward(q.z_q);
       const Var rec = ops::l1_loss(y, xv);
       const Var vel = ops::l1_loss(diff1(y), diff1(xv));

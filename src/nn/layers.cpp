@@ -108,7 +108,9 @@ Dropout::Dropout(float p_) : p(p_) {
 Var Dropout::forward(const Var& x, const ForwardCtx& ctx) const {
   if (!ctx.training || p == 0.f) return x;
   M2C_CHECK(ctx.rng, "Dropout: training with p ", p, " needs ForwardCtx::rng");
-  return ops::dropout(x, p, *ctx.rng, true);
+  // x is sample-major (dim 0 = batch): element 0 is element sample0 * numel / dim(0) of the batch.
+  const int64_t per_sample = x.ndim() > 0 && x.dim(0) > 0 ? x.numel() / x.dim(0) : 0;
+  return ops::dropout(x, p, *ctx.rng, true, static_cast<uint64_t>(ctx.sample0 * per_sample));
 }
 
 }  // namespace m2c::nn

@@ -27,6 +27,7 @@ Var SelfAttention::forward(const Var& x, const Tensor& mask, const ForwardCtx& c
     M2C_CHECK(ctx.rng, "SelfAttention: training with attn_pdrop needs ForwardCtx::rng");
     ap.dropout_p = cfg.attn_pdrop;
     ap.dropout_key = ctx.rng->next_u64();
+    ap.dropout_counter0 = static_cast<uint64_t>(ctx.sample0 * cfg.n_head * x.dim(1) * x.dim(1));
   }
   const Var y = ops::attention(q, k, v, mask, ap);
   return resid_drop.forward(proj.forward(y), ctx);

@@ -24,6 +24,7 @@ struct AttnGeom {
   float p;      // dropout prob on weights
   uint64_t key;
   bool mask_batched;
+  uint64_t counter0 = 0;  // dropout counter of element 0 (a data-parallel shard's global offset)
 };
 
 inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p) : 0.f; }
@@ -31,7 +32,7 @@ inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p
 // Pd (Tq, Tk) = dropout(P) for task bh.
 void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
   const float sc = drop_scale(g);
-  const uint64_t base = static_cast<uint64_t>(bh * g.Tq * g.Tk);
+  const uint64_t base = g.counter0 + static_cast<uint64_t>(bh * g.Tq * g.Tk);
   apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, false);
 }
 
@@ -104,7 +105,8 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
     // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
     gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk);
     if (g.p > 0.f) {
-      apply_counter_dropout(dS, TT, g.p, sc, g.key, static_cast<uint64_t>(bh * TT), dS, false);
+      apply_counter_dropout(dS, TT, g.p, sc, g.key, g.counter0 + static_cast<uint64_t>(bh * TT), dS,
+                            false);
     }
     for (int64_t i = 0; i < g.Tq; ++i) {
       float* r = dS + i * g.Tk;
@@ -139,6 +141,7 @@ Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, Atte
   AttnGeom g{q.dim(0), q.dim(1),    k.dim(1),      q.dim(2), p.n_head, q.dim(2) / p.n_head,
              0.f,      p.dropout_p, p.dropout_key, false};
   g.scale = 1.f / std::sqrt(static_cast<float>(g.D));
+  g.counter0 = p.dropout_counter0;
   if (mask.defined()) {
     const Shape m2{g.Tq, g.Tk}, m3{g.B, g.Tq, g.Tk};
     M2C_CHECK(mask.shape() == m2 || mask.shape() == m3, "attention: mask ", mask.shape().str(),

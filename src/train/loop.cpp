@@ -6,11 +6,14 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <functional>
+#include <memory>
 #include <sstream>
 
 #include "m2c/base/log.h"
 #include "m2c/base/parallel.h"
 #include "m2c/io/file.h"
+#include "m2c/ops/ops.h"
 #include "m2c/optim/checkpoint.h"
 
 namespace m2c::train {
@@ -141,10 +144,13 @@ std::string resolve_checkpoint(const std::string& run_or_file) {
 }
 
 LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
-                    const std::string& run_dir, bool resume) {
+                    const std::string& run_dir, bool resume, dist::Comm* comm_in) {
   const double t_start = now_s();
+  dist::Comm& comm = comm_in ? *comm_in : dist::world();
+  const int ranks = comm.size(), me = comm.rank();
+  const bool dp = ranks > 1, root = comm.is_root();
   if (cfg.threads > 0) set_num_threads(cfg.threads);
-  io::make_dirs(run_dir);
+  if (root) io::make_dirs(run_dir);
   const nn::ParamList params = task.params();
   optim::Adam opt(task.trainable_params(), cfg.optim);
   M2C_CHECK(!opt.params().empty(), "train ", task.type(), ": the model has no trainable parameters");
@@ -154,7 +160,9 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   int64_t batch_in_epoch = 0;
   const std::string ck = checkpoint_path(run_dir);
   if (resume) {
-    M2C_CHECK(io::file_exists(ck), "--resume: '", ck, "' does not exist (nothing to resume)");
+    M2C_CHECK(io::file_exists(ck), "--resume: '", ck, "' does not exist (nothing to resume)",
+              dp ? str_cat(" on rank ", me, " (data parallel: every rank reads it; use a shared file system)")
+                 : std::string());
     io::Json stored = optim::load_checkpoint(ck, params, &opt, &ts);
     if (!stored.is_null()) {
       const std::string d = first_difference(stored, config, "");
@@ -167,10 +175,10 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
     batch_in_epoch = it->second.to_i64().at(0);
     ts.extra.erase(it);
     task.load_state(ts.extra);
-    truncate_metrics(metrics_path(run_dir), ts.step);
+    if (root) truncate_metrics(metrics_path(run_dir), ts.step);
     log_info("resuming ", task.type(), " from '", ck, "' at step ", ts.step, ", epoch ", ts.epoch + 1,
-             ", batch ", batch_in_epoch);
-  } else {
+             ", batch ", batch_in_epoch, dp ? str_cat(" on ", ranks, " ranks") : std::string());
+  } else if (root) {
     // A fresh run replaces any previous metrics.
     io::atomic_write_text(metrics_path(run_dir), "");
   }
@@ -181,11 +189,74 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   M2C_CHECK(nb > 0, "train ", task.type(), ": ", n, " items make no full batch of ",
             cfg.batch_size, " with drop_last");
   const int64_t total_steps = static_cast<int64_t>(cfg.epochs) * nb;
+  if (dp) {
+    log_info("train ", task.type(), ": data parallel over ", ranks, " ranks (", comm.backend(),
+             "), global batch ", cfg.batch_size, ", ", num_threads(), " threads per rank");
+    if (cfg.batch_size < ranks)
+      log_warn("train.batch_size ", cfg.batch_size, " < ", ranks, " ranks: some ranks idle every step");
+  }
 
-  std::ofstream metrics(metrics_path(run_dir), std::ios::app);
-  M2C_CHECK(metrics.good(), "cannot open '", metrics_path(run_dir), "' for writing");
+  std::ofstream metrics;
+  if (root) {
+    metrics.open(metrics_path(run_dir), std::ios::app);
+    M2C_CHECK(metrics.good(), "cannot open '", metrics_path(run_dir), "' for writing");
+  }
+
+  // The flat gradient buffer of the data-parallel sum, and the shard callback of the models.
+  std::vector<float> flat;
+  if (dp) {
+    int64_t total = 0;
+    for (const auto& p : opt.params()) total += p.var.numel();
+    flat.resize(static_cast<size_t>(total));
+  }
+  const std::function<void(std::span<double>)> reduce_d = [&comm](std::span<double> b) { comm.allreduce_sum(b); };
+  // Shard of the global batch [lo, hi) of `order` for this rank: idx, and the model's view.
+  struct ShardView {
+    std::span<const int64_t> idx;
+    models::Shard shard;
+    double weight = 1.0;
+  };
+  auto shard_of = [&](const std::vector<int64_t>& ord, int64_t lo, int64_t hi) {
+    ShardView v;
+    const int64_t len = hi - lo;
+    if (!dp) {
+      v.idx = std::span<const int64_t>(ord.data() + lo, static_cast<size_t>(len));
+      return v;
+    }
+    const dist::Range r = dist::shard_range(len, me, ranks);
+    v.shard.global = len;
+    v.shard.owned = r.size();
+    v.shard.allreduce_sum = reduce_d;
+    if (r.size() > 0) {
+      v.shard.sample0 = r.begin;
+      v.idx = std::span<const int64_t>(ord.data() + lo + r.begin, static_cast<size_t>(r.size()));
+    } else {  // a stand-in: the batch's last item, weight 0
+      v.shard.sample0 = len - 1;
+      v.idx = std::span<const int64_t>(ord.data() + hi - 1, 1);
+    }
+    v.weight = static_cast<double>(r.size()) / static_cast<double>(len);
+    return v;
+  };
+  // Replicas must stay bit-identical: compared (FNV-1a of every parameter) before each write.
+  auto check_replicas = [&](int64_t step_now) {
+    if (!dp) return;
+    uint64_t h = 1469598103934665603ull;
+    for (const auto& p : params) {
+      const auto* b = reinterpret_cast<const unsigned char*>(p.var.data().data());
+      for (int64_t i = 0; i < p.var.numel() * 4; ++i) h = (h ^ b[i]) * 1099511628211ull;
+    }
+    uint64_t h0 = h;
+    comm.broadcast(std::as_writable_bytes(std::span<uint64_t>(&h0, 1)), 0);
+    std::vector<double> bad = {h0 == h ? 0.0 : 1.0};
+    comm.allreduce_sum(bad);
+    M2C_CHECK(bad[0] == 0.0, "train ", task.type(), ": the weights of ", bad[0], " of ", ranks,
+              " ranks differ from rank 0's at step ", step_now,
+              " (the allreduce did not give every rank the same sum)");
+  };
 
   auto save = [&](int64_t epoch, int64_t batch) {
+    check_replicas(ts.step);
+    if (!root) return;
     ts.epoch = epoch;
     ts.extra = task.save_state();
     ts.extra[kBatchKey] = i64_scalar(batch);
@@ -193,10 +264,12 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   };
 
   LoopResult res;
+  res.ranks = ranks;
   int64_t step = ts.step;
   const int64_t steps_left_total =
       cfg.max_steps > 0 ? std::min(total_steps, cfg.max_steps) - step : total_steps - step;
-  Progress bar(str_cat("train ", task.type()), std::max<int64_t>(steps_left_total, 0));
+  std::unique_ptr<Progress> bar;
+  if (root) bar = std::make_unique<Progress>(str_cat("train ", task.type()), std::max<int64_t>(steps_left_total, 0));
   const int64_t step0 = step;
   double t_log = now_s();
   int64_t items_since_log = 0;
@@ -208,7 +281,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       if (cfg.max_steps > 0 && step >= cfg.max_steps) {
         ts.step = step;
         save(epoch, b);
-        bar.finish(str_cat("stopped at step ", step, " (max_steps)"));
+        if (bar) bar->finish(str_cat("stopped at step ", step, " (max_steps)"));
         res.steps = step;
         res.epoch = epoch;
         res.stopped_early = true;
@@ -216,17 +289,55 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
         return res;
       }
       const int64_t lo = b * cfg.batch_size, hi = std::min<int64_t>(n, lo + cfg.batch_size);
-      std::span<const int64_t> idx(order.data() + lo, static_cast<size_t>(hi - lo));
+      const ShardView sv = shard_of(order, lo, hi);
       const double lr = lr_at(cfg, epoch, step);
       opt.set_lr(lr);
       opt.zero_grad();
-      const StepInfo info{step, total_steps, epoch};
-      StepOutput out = task.train_step(idx, info, model_rng);
-      const double loss = out.loss.item();
-      M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": non-finite loss ", loss, " at step ", step,
-                " (epoch ", epoch + 1, "), first non-finite tensor 'loss'; stopped without saving (the "
-                "last good checkpoint is kept): lower train.optim.lr or check the data");
-      out.loss.backward();
+      StepInfo info{step, total_steps, epoch};
+      info.shard = sv.shard;
+      StepOutput out = task.train_step(sv.idx, info, model_rng);
+      double loss = out.loss.item();
+      if (!dp) {
+        M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": non-finite loss ", loss, " at step ", step,
+                  " (epoch ", epoch + 1, "), first non-finite tensor 'loss'; stopped without saving (the "
+                  "last good checkpoint is kept): lower train.optim.lr or check the data");
+        out.loss.backward();
+      } else {
+        ops::mul_scalar(out.loss, static_cast<float>(sv.weight)).backward();
+        // The weighted loss terms and which gradients exist, summed over the ranks.
+        const double t0 = now_s();
+        std::vector<double> tb;
+        tb.push_back(sv.weight * loss);
+        for (const auto& t : out.terms) tb.push_back(sv.weight * t.second);
+        for (const auto& p : opt.params()) tb.push_back(p.var.grad().defined() ? 1.0 : 0.0);
+        comm.allreduce_sum(tb);
+        loss = tb[0];
+        for (size_t i = 0; i < out.terms.size(); ++i) out.terms[i].second = tb[1 + i];
+        M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": non-finite loss ", loss, " at step ", step,
+                  " (epoch ", epoch + 1, "), first non-finite tensor 'loss' (summed over ", ranks,
+                  " ranks); stopped without saving (the last good checkpoint is kept): lower "
+                  "train.optim.lr or check the data");
+        // ONE allreduce of every gradient that exists on some rank, as one flat buffer.
+        size_t off = 0, fi = 1 + out.terms.size();
+        for (const auto& p : opt.params()) {
+          const bool any = tb[fi++] > 0;
+          if (!any) continue;
+          if (!p.var.grad().defined()) p.var.impl()->grad = tensor::Tensor::zeros(p.var.data().shape());
+          const int64_t m = p.var.numel();
+          std::memcpy(flat.data() + off, p.var.grad().data(), sizeof(float) * static_cast<size_t>(m));
+          off += static_cast<size_t>(m);
+        }
+        comm.allreduce_sum(std::span<float>(flat.data(), off));
+        off = 0;
+        for (const auto& p : opt.params()) {
+          if (!p.var.grad().defined()) continue;
+          const int64_t m = p.var.numel();
+          std::memcpy(p.var.impl()->grad.data(), flat.data() + off, sizeof(float) * static_cast<size_t>(m));
+          off += static_cast<size_t>(m);
+        }
+        res.comm_seconds += now_s() - t0;
+        ++res.comm_steps;
+      }
       const double gn = cfg.grad_clip > 0 ? optim::clip_grad_norm(opt.params(), cfg.grad_clip)
                                           : optim::grad_norm(opt.params());
       if (!std::isfinite(gn)) {  // non-finite gradient guard (before the step touches any weight)
@@ -252,7 +363,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       for (auto& t : out.terms)
         if (t.first != "loss") last_terms.push_back(t);
       res.last_loss = loss;
-      if (step % cfg.log_every == 0) {
+      if (step % cfg.log_every == 0 && root) {
         const double t = now_s();
         io::Json j;
         j["step"] = step;
@@ -266,7 +377,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
         t_log = t;
         items_since_log = 0;
       }
-      bar.update(step - step0, str_cat("ep ", epoch + 1, "/", cfg.epochs, " ", format_status(last_terms)));
+      if (bar) bar->update(step - step0, str_cat("ep ", epoch + 1, "/", cfg.epochs, " ", format_status(last_terms)));
     }
     batch_in_epoch = 0;
     const int64_t done = epoch + 1;
@@ -282,12 +393,20 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       int64_t items = 0;
       for (int64_t b = 0; b < nvb; ++b) {
         const int64_t lo = b * cfg.batch_size, hi = std::min<int64_t>(nv, lo + cfg.batch_size);
-        LossTerms t = task.val_step(std::span<const int64_t>(vorder.data() + lo, hi - lo), vrng);
+        const ShardView sv = shard_of(vorder, lo, hi);
+        LossTerms t = dp ? task.val_step_shard(sv.idx, sv.shard, vrng) : task.val_step(sv.idx, vrng);
+        const double w = dp ? static_cast<double>(sv.shard.owned) : static_cast<double>(hi - lo);
         for (auto& [k, v] : t) {
           if (!acc.count(k)) keys.push_back(k);
-          acc[k] += v * static_cast<double>(hi - lo);
+          acc[k] += v * w;
         }
         items += hi - lo;
+      }
+      if (dp) {  // the sums of every rank (same keys in the same order on each)
+        std::vector<double> vb;
+        for (const auto& k : keys) vb.push_back(acc[k]);
+        comm.allreduce_sum(vb);
+        for (size_t i = 0; i < keys.size(); ++i) acc[keys[i]] = vb[i];
       }
       io::Json j;
       j["step"] = step;
@@ -296,23 +415,29 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       for (const auto& k : keys) j["val_" + k] = acc[k] / static_cast<double>(items);
       for (auto& [k, v] : task.epoch_stats()) j[k] = v;
       if (acc.count("loss")) res.last_val_loss = acc["loss"] / static_cast<double>(items);
-      metrics << j.dump() << "\n";
-      metrics.flush();
+      if (root) {
+        metrics << j.dump() << "\n";
+        metrics.flush();
+      }
       log_debug("epoch ", done, " val loss ", res.last_val_loss);
     }
     if (done % cfg.checkpoint_every == 0 || done == cfg.epochs ||
         (cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1))) {
       save(done, 0);
-      if (cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1)) {
+      if (root && cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1)) {
         const auto bytes = io::read_file(ck);
         io::atomic_write(epoch_checkpoint_path(run_dir, done), bytes);
       }
     }
   }
-  bar.finish(format_status(last_terms));
+  if (bar) bar->finish(format_status(last_terms));
   res.steps = step;
   res.epoch = cfg.epochs;
   res.seconds = now_s() - t_start;
+  if (dp && res.comm_steps > 0)
+    log_info("train ", task.type(), ": ", ranks, " ranks, allreduce ",
+             1e3 * res.comm_seconds / static_cast<double>(res.comm_steps), " ms/step of ",
+             1e3 * res.seconds / static_cast<double>(std::max<int64_t>(1, step - step0)), " ms/step (rank 0)");
   return res;
 }
 

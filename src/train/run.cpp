@@ -4,11 +4,13 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstdio>
 #include <sstream>
 
 #include "m2c/base/log.h"
 #include "m2c/base/parallel.h"
 #include "m2c/data/cache.h"
+#include "m2c/dist/comm.h"
 #include "m2c/io/file.h"
 #include "m2c/io/npy.h"
 
@@ -247,18 +249,42 @@ models::Model load_trained_model(const std::string& run_dir, const std::string& 
 
 // ---- the driver ----
 
-TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume) {
+namespace {
+
+TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool resume, dist::Comm& comm) {
   check_resources(c);
   if (c.train.threads > 0) set_num_threads(c.train.threads);
-  io::make_dirs(run_dir);
+  const bool root = comm.is_root();
+  if (root) io::make_dirs(run_dir);
   const io::Json resolved = run_config_to_json(c);
-  if (!resume) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
+  if (!resume && root) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
   std::unique_ptr<Task> task = make_task(c, resume);
   TrainRunResult r;
   r.run_dir = run_dir;
-  r.loop = run_loop(*task, c.train, resolved, run_dir, resume);
-  if (resume) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
+  r.loop = run_loop(*task, c.train, resolved, run_dir, resume, &comm);
+  if (resume && root) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
   return r;
+}
+
+}  // namespace
+
+TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume) {
+  dist::Comm& comm = dist::world();
+  if (comm.size() == 1) return train_run_on(c, run_dir, resume, comm);
+  // Data parallel: rank 0 alone logs, shows progress and prints; an error on any rank ends all
+  // of them (the others may be waiting in a collective).
+  if (!comm.is_root()) {
+    set_log_level(LogLevel::kError);
+    if (!std::freopen("/dev/null", "w", stdout)) log_warn("rank ", comm.rank(), ": cannot silence stdout");
+  }
+  try {
+    return train_run_on(c, run_dir, resume, comm);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "error%s: %s\n",
+                 comm.is_root() ? "" : str_cat(" (rank ", comm.rank(), ")").c_str(), e.what());
+    comm.abort(1);
+  }
+  return {};  // not reached: abort ends the process
 }
 
 }  // namespace m2c::train

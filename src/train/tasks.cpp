@@ -85,9 +85,10 @@ class PoseVqvaeTask : public Task {
   int64_t train_size() const override { return static_cast<int64_t>(train_.items.size()); }
   int64_t val_size() const override { return static_cast<int64_t>(val_.items.size()); }
 
-  StepOutput train_step(std::span<const int64_t> idx, const StepInfo&, Rng& rng) override {
+  StepOutput train_step(std::span<const int64_t> idx, const StepInfo& info, Rng& rng) override {
     model_.train();
-    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(train_, idx)}, rng);
+    models::PoseBatch pb{batch(train_, idx), info.shard};
+    models::PoseVqvaeOutput out = model_.pose_vqvae->forward(pb, rng);
     return {out.losses.total, drop_total(out.losses)};
   }
   LossTerms val_step(std::span<const int64_t> idx, Rng& rng) override {
@@ -178,6 +179,11 @@ class M2cTask : public Task {
                " frames at 7.5 fps); the longest has ", longest, " frames");
     }
     if (m.new_norm) model_.m2c->set_norm_stats(models::compute_norm_stats(song_tensors(train_, m.n_feat), m.norm_min_std));
+    if (m.new_norm && m.norm_stats == "split") {  // the held-out split's own statistics, for generation
+      M2C_CHECK(!val_.ids.empty(), "m2c: model.norm_stats \"split\" needs the held-out songs of data.val_split (now '",
+                d.source.val_split, "')");
+      split_norm_ = models::compute_norm_stats(song_tensors(val_, m.n_feat), m.norm_min_std);
+    }
     log_info("m2c: ", train_.ids.size(), " train songs, ", train_items_.size(), " windows; ",
              val_items_.size(), " val windows");
   }
@@ -196,6 +202,12 @@ class M2cTask : public Task {
     models::M2cOutput out = model_.m2c->forward(batch(val_, val_items_, idx));
     model_.train();
     return with_loss(out.losses);
+  }
+  std::map<std::string, io::NdArray> save_state() override {  // -> state.norm_split.{mean,std}
+    if (!split_norm_.mean.defined()) return {};
+    const int64_t F = cfg_.model.m2c.n_feat;
+    return {{"norm_split.mean", io::make_f32({F}, split_norm_.mean.data())},
+            {"norm_split.std", io::make_f32({F}, split_norm_.std.data())}};
   }
 
  private:
@@ -223,6 +235,7 @@ class M2cTask : public Task {
   models::Model model_;
   Songs train_, val_;
   std::vector<std::pair<int64_t, int64_t>> train_items_, val_items_;
+  models::NormStats split_norm_;  // norm_stats "split": statistics of data.val_split
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -286,13 +299,20 @@ class GptTask : public Task {
     model_.train();
     const auto& g = cfg_.model.smgpt;
     const float w = g.res_sampling ? models::kl_weight(g, info.step, info.total_steps) : 1.f;
-    models::GptOutput out = model_.smgpt->forward(batch(train_, idx), rng, w);
+    models::GptBatch gb = batch(train_, idx);
+    gb.shard = info.shard;  // dropout counters and residual-sampling noise by global sample
+    models::GptOutput out = model_.smgpt->forward(gb, rng, w);
     return {out.losses.total, drop_total(out.losses)};
   }
   LossTerms val_step(std::span<const int64_t> idx, Rng& rng) override {
+    return val_step_shard(idx, models::Shard{}, rng);
+  }
+  LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& shard, Rng& rng) override {
     autograd::NoGradGuard g;
     model_.eval();
-    models::GptOutput out = model_.smgpt->forward(batch(val_, idx), rng, cfg_.model.smgpt.kl_max_weight);
+    models::GptBatch gb = batch(val_, idx);
+    gb.shard = shard;
+    models::GptOutput out = model_.smgpt->forward(gb, rng, cfg_.model.smgpt.kl_max_weight);
     model_.train();
     return with_loss(out.losses);
   }

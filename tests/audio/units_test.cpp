@@ -14,6 +14,7 @@
 #include "m2c/audio/features.h"
 #include "m2c/audio/fft.h"
 #include "m2c/audio/hpss.h"
+#include "m2c/audio/pitch.h"
 #include "m2c/audio/spectral.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
@@ -139,6 +140,22 @@ TEST(Audio, SlidingMedianEqualsBruteForce) {
   }
 }
 
+TEST(Audio, ColumnAndRowMediansEqualBruteForceOnEveryLaneGroup) {
+  // 37 rows/cols: two full 16-lane groups plus a partial one; sizes around the SIMD limit (63)
+  // and windows longer than the axis (multiple reflections).
+  for (int size : {1, 5, 31, 63, 65}) {
+    for (int64_t n : {7, 50}) {
+      MatF x(37, n);
+      std::mt19937 g(static_cast<unsigned>(size * 7919 + n));
+      std::uniform_int_distribution<int> u(0, 9);
+      for (float& v : x.v) v = static_cast<float>(u(g)) * 0.5f;
+      EXPECT_EQ(median_filter_rows(x, size).v, brute_median(x, size).v) << size << " " << n;
+      const MatF xt = transpose(x);  // (n, 37): median along the 37 rows
+      EXPECT_EQ(median_filter_cols(xt, size).v, transpose(brute_median(x, size)).v) << size << " " << n;
+    }
+  }
+}
+
 TEST(Audio, ResampyKaiserFastTableMatchesGolden) {
   const std::vector<double> want = io::read_npy(testing::test_data_file("audio/resampy_kaiser_fast.npy")).to_f64();
   const std::vector<double>& got = resampy_kaiser_fast();
@@ -235,6 +252,62 @@ TEST(Audio, ResultsDoNotDependOnThreadCount) {
   const std::vector<float> two = extract_features(a.samples, c).concat();
   set_num_threads(before);
   EXPECT_EQ(one, two);
+}
+
+}  // namespace
+}  // namespace m2c::audio
+
+namespace m2c::audio {
+namespace {
+
+TEST(Audio, FullFeatureAt60FpsDoesNotDependOnThreadCount) {
+  // The 438-d output and every stored intermediate, bit for bit, on 1 and 2 threads.
+  const Audio a = decode_audio(testing::reference_file("audio/blues_lincity_city_blues.wav"));
+  const FeatureConfig c = feature_preset("bailando60");
+  const int before = num_threads();
+  set_num_threads(1);
+  const Features one = extract_features(a.samples, c);
+  set_num_threads(2);
+  const Features two = extract_features(a.samples, c);
+  set_num_threads(before);
+  EXPECT_EQ(one.concat(), two.concat());
+  EXPECT_EQ(one.y_harmonic, two.y_harmonic);
+  EXPECT_EQ(one.y_percussive, two.y_percussive);
+  EXPECT_EQ(one.melspec.v, two.melspec.v);
+  EXPECT_EQ(one.cqt_mag.v, two.cqt_mag.v);
+  EXPECT_EQ(one.onset_melspec_db.v, two.onset_melspec_db.v);
+  EXPECT_EQ(one.tuning, two.tuning);
+  EXPECT_EQ(one.tempo, two.tempo);
+  EXPECT_EQ(one.beat_frames, two.beat_frames);
+  EXPECT_EQ(one.beat_cumscore, two.beat_cumscore);
+}
+
+TEST(Audio, FusedStagesEqualTheUnfusedChain) {
+  // The fused STFT/mel/HPSS paths must give the same bits as the stage-by-stage functions.
+  const std::vector<float> y = noise(30000, 11);
+  const StftConfig sc;
+  const MatCF d = stft(y, sc);
+  EXPECT_EQ(stft_magnitude(y, sc, 1.0).v, magnitude(d, 1.0).v);
+  EXPECT_EQ(stft_magnitude(y, sc, 2.0).v, magnitude(d, 2.0).v);
+  const MatF fb = mel_filterbank(22050.0, sc.n_fft, MelConfig{});
+  const MatF want = apply_filterbank(fb, magnitude(d, 2.0));
+  EXPECT_EQ(apply_filterbank_power(fb, d).v, want.v);
+  EXPECT_EQ(stft_filterbank_power(y, sc, fb).v, want.v);
+  const Pitches want_p = piptrack(magnitude(d, 1.0), 22050.0, sc.n_fft, PiptrackConfig{});
+  const Pitches got_p = stft_piptrack(y, sc, 22050.0, PiptrackConfig{});
+  EXPECT_FALSE(want_p.freq.empty());
+  EXPECT_EQ(got_p.freq, want_p.freq);
+  EXPECT_EQ(got_p.mag, want_p.mag);
+  EXPECT_EQ(estimate_tuning_stft(y, sc, 22050.0, TuningConfig{}),
+            estimate_tuning(magnitude(d, 1.0), 22050.0, sc.n_fft, TuningConfig{}));
+  for (double margin : {1.0, 2.0}) {
+    HpssConfig hc;
+    hc.margin_harmonic = hc.margin_percussive = margin;
+    const HpssSpectra hs = hpss_spectra(d, hc);
+    const HpssSignals sig = hpss(y, sc, hc, &d);
+    EXPECT_EQ(sig.harmonic, istft(hs.harmonic, sc, static_cast<int64_t>(y.size()))) << margin;
+    EXPECT_EQ(sig.percussive, istft(hs.percussive, sc, static_cast<int64_t>(y.size()))) << margin;
+  }
 }
 
 }  // namespace

@@ -68,6 +68,80 @@ TEST(Config, ErrorsNameTheKey) {
   EXPECT_NE(error_of(Json::parse(R"({"enc": 3})")).find("'enc' must be an object"), std::string::npos);
 }
 
+// Issue 7: 1e39 in a float field used to be stored as inf; 2^64-1 in an int64 field wrapped to -1.
+struct WideConfig {
+  float f = 1.0f;
+  double d = 1.0;
+  int64_t n = 1;
+  std::vector<float> fs = {1.0f};
+  template <class V>
+  void fields(V& v) {
+    v(f, "f", "", "a float without range");
+    v(d, "d", "", "a double without range");
+    v(n, "n", "", "an int64 without range");
+    v(fs, "fs", "", "floats");
+  }
+};
+
+static std::string wide_error_of(const Json& j) {
+  WideConfig c;
+  try {
+    from_json(c, j);
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Config, FloatOutsideFloatRangeIsRejected) {
+  const std::string e1 = wide_error_of(Json::parse(R"({"f": 1e39})"));
+  EXPECT_NE(e1.find("config key 'f' = 1e+39 is outside the range of float (max 3.40282e+38)"), std::string::npos) << e1;
+  const std::string e2 = wide_error_of(Json::parse(R"({"f": -3.5e38})"));
+  EXPECT_NE(e2.find("config key 'f' = -3.5e+38 is outside the range of float"), std::string::npos) << e2;
+  const std::string e3 = wide_error_of(Json::parse(R"({"fs": [1, 1e39]})"));
+  EXPECT_NE(e3.find("config key 'fs[1]' = "), std::string::npos) << e3;
+  // Through --set as well.
+  Json j = Json::object();
+  apply_override(j, "f=4e38");
+  EXPECT_NE(wide_error_of(j).find("'f' = 4e+38 is outside the range of float"), std::string::npos);
+  // The largest float and a double beyond float range are fine where they fit.
+  WideConfig c;
+  from_json(c, Json::parse(R"({"f": 3.4028234663852886e38, "d": 1e300})"));
+  EXPECT_EQ(c.f, std::numeric_limits<float>::max());
+  EXPECT_EQ(c.d, 1e300);
+  EXPECT_TRUE(std::isfinite(c.f));
+}
+
+TEST(Config, NonFiniteAndOverflowingNumbersAreRejected) {
+  // The JSON parser refuses NaN/Infinity literals and numbers beyond double.
+  EXPECT_THROW(parse_json_text(R"({"d": NaN})", "x.json"), ConfigError);
+  EXPECT_THROW(parse_json_text(R"({"d": Infinity})", "x.json"), ConfigError);
+  EXPECT_THROW(parse_json_text(R"({"d": 1e400})", "x.json"), ConfigError);
+  // --set d=1e400 does not parse as JSON, so it is a string, which a number field rejects.
+  Json o = Json::object();
+  apply_override(o, "d=1e400");
+  EXPECT_NE(wide_error_of(o).find("'d' must be a number, got the string \"1e400\""), std::string::npos)
+      << wide_error_of(o);
+  // A Json built in code can hold non-finite numbers: the reader still refuses them.
+  for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
+                     -std::numeric_limits<double>::infinity()}) {
+    Json j = Json::object();
+    j["f"] = bad;
+    EXPECT_NE(wide_error_of(j).find("config key 'f' must be finite"), std::string::npos) << wide_error_of(j);
+    Json k = Json::object();
+    k["d"] = bad;
+    EXPECT_NE(wide_error_of(k).find("config key 'd' must be finite"), std::string::npos) << wide_error_of(k);
+  }
+}
+
+TEST(Config, UnsignedAboveInt64IsRejected) {
+  const std::string e = wide_error_of(Json::parse(R"({"n": 18446744073709551615})"));
+  EXPECT_NE(e.find("config key 'n' value 18446744073709551615 does not fit"), std::string::npos) << e;
+  WideConfig c;
+  from_json(c, Json::parse(R"({"n": 9223372036854775807})"));
+  EXPECT_EQ(c.n, std::numeric_limits<int64_t>::max());
+}
+
 TEST(Config, WriterAndReaderRoundTrip) {
   TestConfig a;
   a.width = 7;

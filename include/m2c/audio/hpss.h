@@ -32,6 +32,9 @@ struct HpssConfig {
 
 // Median of each row over a centred window of `size` (odd) columns, scipy 'reflect' edges.
 MatF median_filter_rows(const MatF& x, int size);
+// Median of each column over a centred window of `size` (odd) rows (= the transpose of
+// median_filter_rows of the transpose), scipy 'reflect' edges.
+MatF median_filter_cols(const MatF& x, int size);
 MatF transpose(const MatF& x);
 
 struct HpssSpectra {
@@ -43,6 +46,9 @@ struct HpssSignals {
   std::vector<float> harmonic, percussive;
 };
 // y -> (y_h, y_p), both len(y). `d` may pass the precomputed stft(y, sc) to save one STFT.
+// Same values as istft(hpss_spectra(D)) for both parts; with AVX-512 it is tiled: each inverse-STFT
+// segment computes |D| and both medians for its own frames in cache-sized per-thread buffers, so
+// besides D no (T, bins) array is made and long songs stay linear in time.
 HpssSignals hpss(std::span<const float> y, const StftConfig& sc, const HpssConfig& c,
                  const MatCF* d = nullptr);
 

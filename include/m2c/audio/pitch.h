@@ -3,9 +3,11 @@
 // computed in double and stored as float32; residuals use float32 log2.
 #pragma once
 
+#include <span>
 #include <vector>
 
 #include "m2c/audio/array.h"
+#include "m2c/audio/spectral.h"
 
 namespace m2c::audio {
 
@@ -41,5 +43,12 @@ Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c);
 // Tuning offset in fractions of a bin (0 when no pitch is found); *n_pitches gets the number of
 // pitches entering the histogram.
 double estimate_tuning(const MatF& s, double sr, int n_fft, const TuningConfig& c, int64_t* n_pitches = nullptr);
+// The same from peaks already picked (librosa pitch_tuning of piptrack's output).
+double tuning_from_pitches(const Pitches& p, const TuningConfig& c, int64_t* n_pitches = nullptr);
+// piptrack(stft_magnitude(y, sc, 1), ...) and estimate_tuning of it, frame by frame without
+// storing the magnitude spectrogram (same values).
+Pitches stft_piptrack(std::span<const float> y, const StftConfig& sc, double sr, const PiptrackConfig& c);
+double estimate_tuning_stft(std::span<const float> y, const StftConfig& sc, double sr, const TuningConfig& c,
+                            int64_t* n_pitches = nullptr);
 
 }  // namespace m2c::audio

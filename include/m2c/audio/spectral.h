@@ -44,6 +44,8 @@ int64_t stft_frames(int64_t n_samples, const StftConfig& c);
 MatCF stft(std::span<const float> y, const StftConfig& c);
 // |D|^power as float32 (power 1 or 2).
 MatF magnitude(const MatCF& d, double power);
+// magnitude(stft(y, c), power) without storing the complex STFT (same values).
+MatF stft_magnitude(std::span<const float> y, const StftConfig& c, double power);
 // Inverse STFT by windowed overlap-add (librosa 0.8.1 istft): irfft in double times the window,
 // added into a float32 buffer in frame order, divided by the float32 window sum-square where it
 // exceeds tiny(float32), centre-trimmed, then zero-padded or cut to `length` (< 0: natural).
@@ -73,6 +75,10 @@ std::vector<double> linspace(double start, double stop, int64_t num);
 MatF mel_filterbank(double sr, int n_fft, const MelConfig& c);
 // M = fb . S for a power spectrogram S (T, bins) -> (T, n_mels); accumulated in double.
 MatF apply_filterbank(const MatF& fb, const MatF& s);
+// apply_filterbank(fb, magnitude(d, 2)) without storing the power spectrogram (same values).
+MatF apply_filterbank_power(const MatF& fb, const MatCF& d);
+// apply_filterbank(fb, stft_magnitude(y, c, 2)) without storing the power spectrogram.
+MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const MatF& fb);
 
 struct PowerToDbConfig {
   std::string ref = "max";  // "max": global maximum; "value": ref_value

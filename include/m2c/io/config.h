@@ -75,6 +75,10 @@ void read_scalar(T& out, const Json& j, const std::string& key, const std::strin
     out = j.get<bool>();
   } else if constexpr (std::is_integral_v<T>) {
     if (!j.is_number_integer()) throw ConfigError(str_cat("config key '", key, "' must be an integer, got ", json_type_name(j)));
+    // An unsigned JSON integer above INT64_MAX would wrap to a negative int64 in get<int64_t>().
+    if (j.is_number_unsigned() &&
+        j.get<uint64_t>() > static_cast<uint64_t>(std::numeric_limits<int64_t>::max()))
+      throw ConfigError(str_cat("config key '", key, "' value ", j.get<uint64_t>(), " does not fit"));
     const int64_t v = j.get<int64_t>();
     if (v < static_cast<int64_t>(std::numeric_limits<T>::min()) ||
         v > static_cast<int64_t>(std::numeric_limits<T>::max()))
@@ -84,7 +88,13 @@ void read_scalar(T& out, const Json& j, const std::string& key, const std::strin
   } else if constexpr (std::is_floating_point_v<T>) {
     if (!j.is_number()) throw ConfigError(str_cat("config key '", key, "' must be a number, got ", json_type_name(j)));
     const double v = j.get<double>();
-    if (!std::isfinite(v)) throw ConfigError(str_cat("config key '", key, "' must be finite"));
+    if (!std::isfinite(v))
+      throw ConfigError(str_cat("config key '", key, "' must be finite, got ", v));
+    // A double beyond the field type's range would become inf (the conversion is UB in C++).
+    if (std::fabs(v) > static_cast<double>(std::numeric_limits<T>::max()))
+      throw ConfigError(str_cat("config key '", key, "' = ", j.dump(), " is outside the range of ",
+                                sizeof(T) == 4 ? "float" : "double", " (max ",
+                                static_cast<double>(std::numeric_limits<T>::max()), ")"));
     check_range(v, range, key);
     out = static_cast<T>(v);
   } else if constexpr (std::is_same_v<T, std::string>) {

@@ -10,7 +10,9 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
@@ -59,6 +61,20 @@ struct Resnet1D {
   void visit_params(const ParamVisitor& v, std::string_view prefix);
 };
 
+// ---- data parallelism (train's MPI integration, issue #8) ----
+// A batch that is one process's shard of a global batch: its B samples are the global samples
+// [sample0, sample0 + B), of which the first `owned` are real (a process whose shard is empty runs
+// one stand-in sample with owned = 0: it takes part in every collective, contributes nothing).
+// allreduce_sum sums a buffer over the processes in place; every process calls it in the same
+// order. global = 0: not sharded (the single-process path, unchanged bit for bit).
+struct Shard {
+  int64_t sample0 = 0;
+  int64_t global = 0;
+  int64_t owned = 0;
+  std::function<void(std::span<double>)> allreduce_sum{};
+  bool active() const { return global > 0; }
+};
+
 // ---- EMA codebook (REFERENCE §2.3, Bailando's BottleneckBlock) ----
 struct EmaCodebookConfig {
   int k_bins = 512;
@@ -85,7 +101,11 @@ class EmaCodebook {
   // z_e (N, D, T). Training (requires rng): on the first call the codebook is initialised from
   // the batch (init_from); the codes are found with the current k, then the EMA update runs
   // (Bailando's order, so the outputs of a step use the codebook before its update).
-  Result forward(const Var& z_e, bool training, Rng* rng);
+  // With an active shard (training only), z_e holds the shard's samples: the first-batch rows,
+  // the dead-code rows and the EMA sums/counts are those of the global batch (one allreduce per
+  // step, plus one at initialisation), so every process ends with the codebook and statistics
+  // the single-process run has (to float round-off in k_sum; counts are exact).
+  Result forward(const Var& z_e, bool training, Rng* rng, const Shard* shard = nullptr);
   // Nearest codes of z_e (N, D, T) -> (N, T), no update.
   IndexTensor encode(const Tensor& z_e) const;
   // codes (N, T) -> k[codes] as (N, D, T).
@@ -103,6 +123,11 @@ class EmaCodebook {
   // Marks a loaded codebook as initialised: k_sum = k, k_elem = 1 (Bailando's restore_k).
   void restore();
   bool initialised() const { return init_; }
+  // random_rows of the global batch when x holds its rows [row0, row0 + owned) of rows_global:
+  // draws what random_rows(global x) draws; writes the selected rows this process owns into
+  // out (K, D) and zeros elsewhere, so the sum over processes is random_rows(global x).
+  void random_rows_partial(const Tensor& x, int64_t row0, int64_t owned, int64_t rows_global, Rng& rng,
+                           double* out) const;
 
   // "<prefix>k_sum" (K, D), "<prefix>k_elem" (K), "<prefix>init" (I64 scalar).
   void export_state(std::map<std::string, io::NdArray>& out, const std::string& prefix) const;
@@ -117,6 +142,8 @@ class EmaCodebook {
   Metrics last;
 
  private:
+  // The EMA step from the batch's per-code sums (K, D) and counts (K) (see ema_update).
+  void ema_apply(const float* sum_new, const float* cnt, const float* k_rand);
   bool init_ = false;
 };
 

@@ -81,6 +81,10 @@ struct GptBatch {
   Tensor music;
   IndexTensor music_codes;
   Tensor eps;  // optional (B, t, C) reparameterisation noise; drawn from the rng if undefined
+  // Data parallel: the batch is samples [sample0, sample0 + B) of a global batch; dropout
+  // counters are offset and eps is drawn for the global batch (then sliced), so a shard sees the
+  // random numbers the whole batch would.
+  Shard shard{};
 };
 
 struct GptOutput {

@@ -109,6 +109,7 @@ struct HalfVqvae {
 
 struct PoseBatch {
   Tensor motion;  // (B, T, 72), T a multiple of hop
+  Shard shard{};  // data parallel: the EMA updates use the global batch (see EmaCodebook)
 };
 
 struct PoseVqvaeOutput {

@@ -45,6 +45,9 @@ std::string index_name(std::string_view prefix, std::string_view member, size_t 
 struct ForwardCtx {
   bool training = false;
   Rng* rng = nullptr;
+  // Global index of the batch's first sample when the batch is a data-parallel shard (dist):
+  // dropout counters are offset by it, so a shard drops what the whole batch would.
+  int64_t sample0 = 0;
 };
 
 // The optional base of a top-level model: a train()/eval() flag, never a container.

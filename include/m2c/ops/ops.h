@@ -121,11 +121,13 @@ Var conv_transpose1d(const Var& x, const Var& w, const Var& b, ConvTranspose1dPa
 
 // ---- dropout (dropout.cpp) ----
 // Inverted dropout: keep with prob 1-p and scale by 1/(1-p). Element i is dropped iff
-// counter_uniform(key, i) < p, so masks do not depend on the thread count. training false or
-// p == 0 returns a (no-copy) identity.
-Var dropout(const Var& a, float p, uint64_t key, bool training = true);
+// counter_uniform(key, counter0 + i) < p, so masks do not depend on the thread count. training
+// false or p == 0 returns a (no-copy) identity. counter0: the flat index of element 0 in the
+// whole batch (a data-parallel shard of samples [s0, ...) passes s0 * numel / dim(0)), so a
+// sharded batch drops what the unsharded one does.
+Var dropout(const Var& a, float p, uint64_t key, bool training = true, uint64_t counter0 = 0);
 // Draws key = rng.next_u64() (one draw per call, whether or not training).
-Var dropout(const Var& a, float p, Rng& rng, bool training = true);
+Var dropout(const Var& a, float p, Rng& rng, bool training = true, uint64_t counter0 = 0);
 
 // ---- attention (attention.cpp) ----
 // Multi-head scaled-dot-product attention. q (B, Tq, C), k, v (B, Tk, C); head h uses channels
@@ -137,6 +139,8 @@ struct AttentionParams {
   int n_head = 1;
   float dropout_p = 0.f;  // dropout on the attention weights
   uint64_t dropout_key = 0;
+  uint64_t dropout_counter0 = 0;  // counter of weight (0, 0, 0, 0); a shard of samples [s0, ...)
+                                  // passes s0 H Tq Tk (see dropout)
 };
 Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, AttentionParams p);
 // Additive mask from a boolean one: allowed[i * Tk + j] != 0 keeps (0), else -inf. -> (Tq, Tk).

@@ -13,6 +13,20 @@
 // moments, the step, the epoch, the batch index inside the epoch and the task's extra state
 // (EMA statistics). A checkpoint written mid-epoch (train.max_steps) resumes at the next batch of
 // the same order; the continued run is bit-identical to an uninterrupted one.
+//
+// Data parallel (issue #8; `mpirun -np N m2c train ...`, the Comm of dist::world()): every rank
+// draws the same epoch order and takes the contiguous shard dist::shard_range of each global
+// batch (the batch size stays the configured one). Its loss is weighted by shard / batch, so the
+// sum of the ranks' gradients is the single-process gradient; that sum is ONE allreduce of one
+// flat float buffer of every trainable gradient per step, preceded by a small double allreduce
+// of the weighted loss terms (the logged loss is the global one) and the which-grads-exist flags.
+// The models see the shard through StepInfo::shard (EMA codebook statistics reduced before the
+// update; dropout counters and residual-sampling noise indexed by global sample). A rank whose
+// shard is empty (a last batch smaller than N) runs the batch's last item with weight 0. Only
+// rank 0 writes metrics.jsonl, checkpoints and progress; checkpoints hold only global state, so
+// --resume works with any N (every rank reads the checkpoint: a shared file system).
+// Validation is sharded the same way and its sums reduced. At each checkpoint the ranks check
+// that their weights are bit-identical.
 #pragma once
 
 #include <cstdint>
@@ -24,7 +38,9 @@
 
 #include "m2c/autograd/var.h"
 #include "m2c/base/rng.h"
+#include "m2c/dist/comm.h"
 #include "m2c/io/config.h"
+#include "m2c/models/common.h"
 #include "m2c/nn/module.h"
 #include "m2c/optim/optim.h"
 
@@ -81,6 +97,7 @@ struct StepInfo {
   int64_t step = 0;         // global step index (0-based) of this batch
   int64_t total_steps = 1;  // steps of the whole run (for annealing)
   int64_t epoch = 0;
+  models::Shard shard{};  // data parallel: idx is this rank's shard (inactive in one process)
 };
 
 struct StepOutput {
@@ -105,6 +122,12 @@ class Task {
   virtual void after_step(const StepInfo& /*info*/) {}
   // Eval-mode loss terms on validation items `idx` (no grad); "loss" must be present.
   virtual LossTerms val_step(std::span<const int64_t> idx, Rng& rng) = 0;
+  // The same on a data-parallel shard of a validation batch (default: val_step, for tasks whose
+  // validation draws no per-sample random numbers).
+  virtual LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& /*shard*/,
+                                   Rng& rng) {
+    return val_step(idx, rng);
+  }
   // Extra checkpoint state ("state.<key>"), e.g. EMA codebook statistics.
   virtual std::map<std::string, io::NdArray> save_state() { return {}; }
   virtual void load_state(const std::map<std::string, io::NdArray>& /*extra*/) {}
@@ -128,13 +151,17 @@ struct LoopResult {
   double last_loss = 0;
   double last_val_loss = -1;  // -1: never validated
   double seconds = 0;
+  int ranks = 1;               // processes of the data-parallel world
+  double comm_seconds = 0;     // time in the per-step allreduces of this process (data parallel)
+  int64_t comm_steps = 0;      // steps those cover
 };
 
 // Runs (or resumes) training of `task` into run_dir: metrics.jsonl, checkpoint.safetensors,
 // checkpoint_e<epoch>.safetensors. `config` is the resolved run config, stored in each checkpoint.
 // With resume, run_dir/checkpoint.safetensors must exist; metric lines after its step are dropped.
+// comm: the data-parallel world (nullptr: dist::world(); a 1-process world is the plain loop).
 LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
-                    const std::string& run_dir, bool resume);
+                    const std::string& run_dir, bool resume, dist::Comm* comm = nullptr);
 
 // ---- helpers shared by the tasks ----
 // Paths of a run directory (DESIGN §2, fixed).
