@@ -1,6 +1,7 @@
 // `m2c ablate --config configs/ablation/table3.json [--data CACHE] [--out DIR]`: trains,
 // generates and evaluates every variant of an ablation table over its seeds; writes
-// <name>.md and <name>.csv (mean ± std beside the paper's numbers). Resumable.
+// <name>.md and <name>.csv (mean ± std beside the paper's numbers). Resumable; runs with the same
+// config key already in --out (an earlier demo or table) are reused, not retrained.
 #include <cstdio>
 #include <filesystem>
 
@@ -13,8 +14,10 @@ namespace m2c::apps {
 int cmd_ablate(const std::vector<std::string>& argv) {
   Args args("ablate", "Train, generate and evaluate the variants of an ablation table (Table 2 / Table 3).");
   args.option("config", "FILE", "ablation config (configs/ablation/table3.json or table2.json)", true)
-      .option("data", "CACHE", "prepared cache (m2c prepare); default: a SYNTHETIC corpus made under --out")
-      .option("out", "DIR", "output directory (default: runs/ablation/<name>)")
+      .option("data", "CACHE",
+              "prepared cache (m2c prepare); default: the demo's SYNTHETIC corpus in --out/{corpus,cache}")
+      .option("out", "DIR",
+              "output directory, shared by the tables (default: runs/ablation; a demo's --out reuses its runs)")
       .option("seeds", "N", "number of seeds (overrides the config's seeds: 0..N-1)")
       .option("config-dir", "DIR", "model configs folder (overrides the config's config_dir)")
       .multi("gpt-set", "KEY=VALUE", "extra override for every GPT run, e.g. --gpt-set train.epochs=2");
@@ -31,7 +34,7 @@ int cmd_ablate(const std::vector<std::string>& argv) {
   if (args.has("config-dir")) j["config_dir"] = args.get("config-dir");
   pipeline::AblationConfig c = pipeline::ablation_config_from_json(j, path);
   for (const auto& s : args.get_all("gpt-set")) c.gpt_set.push_back(s);
-  const std::string out = args.has("out") ? args.get("out") : "runs/ablation/" + c.name;
+  const std::string out = args.has("out") ? args.get("out") : "runs/ablation";
   const auto rows = pipeline::run_ablate(c, args.has("data") ? args.get("data") : "", out);
   int failed = 0;
   for (const auto& r : rows) failed += r.failures.empty() ? 0 : 1;

@@ -26,6 +26,17 @@ Generator::Generator(const std::string& run_dir) {
     train::RunConfig mc;
     m2c_ = train::load_trained_model(d.m2c_run, "m2c", &mc);
     n_feat_ = mc.model.m2c.n_feat;
+    if (mc.model.m2c.new_norm && mc.model.m2c.norm_stats == "split") {
+      const std::string ck = train::resolve_checkpoint(d.m2c_run);
+      const io::Safetensors st = io::read_safetensors(ck);
+      auto m = st.tensors.find("state.norm_split.mean"), s = st.tensors.find("state.norm_split.std");
+      M2C_CHECK(m != st.tensors.end() && s != st.tensors.end(), "'", ck,
+                "': model.norm_stats is \"split\" but the checkpoint has no state.norm_split statistics");
+      const std::vector<float> mean = m->second.to_f32(), sd = s->second.to_f32();
+      M2C_CHECK(static_cast<int64_t>(mean.size()) == n_feat_ && static_cast<int64_t>(sd.size()) == n_feat_, "'", ck,
+                "': norm_split statistics have ", mean.size(), " / ", sd.size(), " dims, expected ", n_feat_);
+      code_norm_ = {Tensor::from_data({n_feat_}, mean.data()), Tensor::from_data({n_feat_}, sd.data())};
+    }
   } else if (d.new_norm) {
     const std::string ck = train::resolve_checkpoint(run_dir);
     io::Safetensors st = io::read_safetensors(ck);
@@ -54,8 +65,7 @@ std::pair<int64_t, int64_t> Generator::gt_seed(const std::vector<float>& joints,
   return {pc.up.data()[0], pc.down.data()[0]};
 }
 
-Dance Generator::generate(const std::vector<float>& music, int64_t T7, const GenerateOptions& o) const {
-  const auto& g = cfg_.model.smgpt;
+MusicCondition Generator::condition(const std::vector<float>& music, int64_t T7) const {
   const int64_t F = n_feat_;
   const int64_t min_frames = cfg_.gpt_data.windows.music_window;
   M2C_CHECK(T7 >= 1 && static_cast<int64_t>(music.size()) == T7 * F, "generate: music has ",
@@ -64,25 +74,38 @@ Dance Generator::generate(const std::vector<float>& music, int64_t T7, const Gen
             " s), shorter than one window of ", min_frames, " frames (", min_frames / 7.5, " s)");
   for (float v : music) M2C_CHECK(std::isfinite(v), "generate: the music features contain NaN/inf");
   autograd::NoGradGuard no_grad;
-  Rng rng(o.seed);
-
   // Pad with one copy of the last frame; cond = padded[1:].
   std::vector<float> padded(music);
   padded.insert(padded.end(), music.end() - F, music.end());
-  const int64_t L = T7;  // cond length
-  std::vector<float> cond_feat;
-  std::vector<int64_t> cond_codes;
+  MusicCondition c;
+  c.frames = T7;
   if (codes_) {
-    IndexTensor c = m2c_.m2c->extract_codes(Tensor::from_data({T7 + 1, F}, padded.data()));
-    cond_codes.assign(c.data() + 2, c.data() + 2 * (T7 + 1));
+    const models::NormStats* st = code_norm_.mean.defined() ? &code_norm_ : nullptr;
+    const Tensor song = Tensor::from_data({T7 + 1, F}, padded.data());
+    IndexTensor k = m2c_.m2c->extract_codes(song, st);
+    c.codes.assign(k.data() + 2, k.data() + 2 * (T7 + 1));
+    const Tensor x = m2c_.m2c->normalise(song, st);
+    c.m2c_input.assign(x.data(), x.data() + x.numel());
   } else {
-    cond_feat.assign(padded.begin() + F, padded.end());
+    c.feat.assign(padded.begin() + F, padded.end());
     if (!norm_mean_.empty())
-      for (size_t i = 0; i < cond_feat.size(); ++i) {
+      for (size_t i = 0; i < c.feat.size(); ++i) {
         const size_t d = i % static_cast<size_t>(F);
-        cond_feat[i] = (cond_feat[i] - norm_mean_[d]) / norm_std_[d];
+        c.feat[i] = (c.feat[i] - norm_mean_[d]) / norm_std_[d];
       }
   }
+  return c;
+}
+
+Dance Generator::generate(const std::vector<float>& music, int64_t T7, const GenerateOptions& o) const {
+  const auto& g = cfg_.model.smgpt;
+  const int64_t F = n_feat_;
+  const MusicCondition mc = condition(music, T7);
+  const std::vector<int64_t>& cond_codes = mc.codes;
+  const std::vector<float>& cond_feat = mc.feat;
+  const int64_t L = T7;  // cond length
+  autograd::NoGradGuard no_grad;
+  Rng rng(o.seed);
 
   // Seeds.
   int64_t s_up = o.seed_up, s_down = o.seed_down;

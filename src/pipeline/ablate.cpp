@@ -1,6 +1,9 @@
 // `m2c ablate`: the variants of an ablation table (switches m2c, new_norm, res_sampling) over N
 // seeds, sharing the pose VQ-VAE (one run) and the M2C runs (one per new_norm value), resumable
-// per (variant, seed), a failing variant reported without losing the others.
+// per (variant, seed), a failing variant reported without losing the others. Every training
+// stage is identified by its key (resolved config + upstream keys): a finished run with the same
+// key anywhere in OUT/runs (an earlier demo, another table) is reused, not retrained.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <set>
@@ -28,10 +31,33 @@ void check_keys(const io::Json& j, const std::set<std::string>& allowed, const s
   }
 }
 
+// The results file with this key: `preferred` if it matches, else any results_dir/*.json
+// (another table's row of the same run and seed); "" if none.
+std::string find_result(const std::string& results_dir, const std::string& preferred, const std::string& key) {
+  auto matches = [&](const std::string& p) {
+    try {
+      return io::parse_json_text(io::read_text_file(p), p).value("key", "") == key;
+    } catch (const Error&) {
+      return false;
+    }
+  };
+  if (io::file_exists(preferred) && matches(preferred)) return preferred;
+  std::error_code ec;
+  if (!fs::is_directory(results_dir, ec)) return "";
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(results_dir, ec))
+    if (e.path().extension() == ".json") files.push_back(e.path().string());
+  std::sort(files.begin(), files.end());
+  for (const auto& f : files)
+    if (matches(f)) return f;
+  return "";
+}
+
 }  // namespace
 
 AblationConfig ablation_config_from_json(const io::Json& j, const std::string& what) {
-  check_keys(j, {"name", "config_dir", "seeds", "n_seeds", "gpt_set", "variants", "description"}, what);
+  check_keys(j, {"name", "config_dir", "seeds", "n_seeds", "gpt_set", "variants", "description", "synth", "synth_seed"},
+             what);
   AblationConfig c;
   if (j.contains("name")) c.name = j["name"].get<std::string>();
   if (j.contains("config_dir")) c.config_dir = j["config_dir"].get<std::string>();
@@ -45,6 +71,11 @@ AblationConfig ablation_config_from_json(const io::Json& j, const std::string& w
   }
   M2C_CHECK(!c.seeds.empty(), what, ": no seeds");
   if (j.contains("gpt_set")) c.gpt_set = j["gpt_set"].get<std::vector<std::string>>();
+  if (j.contains("synth")) io::from_json(c.synth, j["synth"], "synth");
+  if (j.contains("synth_seed")) {
+    c.synth_seed = j["synth_seed"].get<int64_t>();
+    M2C_CHECK(c.synth_seed >= 0, what, ": synth_seed must be >= 0, got ", c.synth_seed);
+  }
   M2C_CHECK(j.contains("variants") && j["variants"].is_array() && !j["variants"].empty(), what,
             ": 'variants' must be a non-empty array");
   std::set<std::string> names;
@@ -111,31 +142,26 @@ std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& 
   const std::string cdir = resolve_config_path(c.config_dir);
   io::make_dirs(out);
   std::string cache_dir = cache_arg.empty() ? "" : fs::absolute(cache_arg).lexically_normal().string();
-  bool synthetic = false;
-  if (cache_dir.empty()) {  // the demo's synthetic corpus
-    const data::SynthConfig sc;
-    const std::string corpus = out + "/data/corpus";
-    cache_dir = out + "/data/cache";
-    const std::string k = digest(io::to_json(sc).dump() + "|0");
-    if (!stage_done(out + "/stages/synth.json", k, {corpus + "/synth_info.json"})) {
-      data::write_synth_corpus(corpus, sc, 0);
-      mark_stage_done(out + "/stages/synth.json", k, {corpus + "/synth_info.json"});
-    }
-    if (!stage_done(out + "/stages/prepare.json", k, {cache_dir + "/manifest.json"})) {
-      data::prepare_aistpp(corpus, "", cache_dir, data::PrepareConfig{});
-      mark_stage_done(out + "/stages/prepare.json", k, {cache_dir + "/manifest.json"});
-    }
+  // Upstream key of the pose VQ-VAE and M2C stages: the synthetic data's key (the same as
+  // `m2c demo`'s, so a demo's runs in this output dir are reused), else the cache path.
+  std::string data_key = cache_dir;
+  if (cache_dir.empty()) {  // the demo's synthetic corpus, in the demo's folders
+    const SynthData sd = make_synth_data(out, c.synth, c.synth_seed);
+    cache_dir = sd.cache;
+    data_key = sd.key;
   }
-  synthetic = data::Cache(cache_dir).synthetic();
+  const bool synthetic = data::Cache(cache_dir).synthetic();
   const std::string cache_set = "data.cache=" + q(cache_dir), runs = out + "/runs";
-  const std::string pose_run = runs + "/pose_vqvae", root_run = runs + "/pose_vqvae_root";
-  const std::string k_pose = run_train_stage({"pose VQ-VAE stage 1", cdir + "/pose_vqvae.json", pose_run, {cache_set}},
-                                             cache_dir);
-  const std::string k_root = run_train_stage(
-      {"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json", root_run, {cache_set, "train.init_from=" + q(pose_run)}},
-      k_pose);
+  const StageRun pose =
+      run_train_stage({"pose VQ-VAE stage 1", cdir + "/pose_vqvae.json", runs + "/pose_vqvae", {cache_set}}, data_key);
+  const StageRun root = run_train_stage({"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json",
+                                         runs + "/pose_vqvae_root",
+                                         {cache_set, "train.init_from=" + q(pose.run_dir)}},
+                                        pose.key);
+  const std::string& root_run = root.run_dir;
+  const std::string& k_root = root.key;
   const EvalDirs dirs = make_eval_dirs(cache_dir, out + "/eval");
-  std::map<bool, std::string> m2c_key;  // new_norm -> stage key (trained on first use)
+  std::map<bool, StageRun> m2c_stage;  // new_norm -> the M2C run (trained or found on first use)
   std::vector<AblationRow> rows;
   const int64_t total = static_cast<int64_t>(c.variants.size() * c.seeds.size());
   int64_t done = 0;
@@ -147,18 +173,19 @@ std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& 
       const std::string res_path = out + "/results/" + tag + ".json";
       log_info("[ablate] ", c.name, " ", ++done, "/", total, ": ", v.name, " seed ", seed);
       try {
-        std::string m2c_run = runs + (v.new_norm ? "/m2c_norm" : "/m2c_raw");
         std::vector<std::string> set = {cache_set, "data.pose_vqvae_run=" + q(root_run), "train.seed=" + std::to_string(seed),
                                         std::string("model.res_sampling=") + (v.res_sampling ? "true" : "false")};
         std::string up = k_root;
         if (v.m2c) {
-          if (!m2c_key.count(v.new_norm))
-            m2c_key[v.new_norm] = run_train_stage(
-                {std::string("M2C new_norm=") + yn(v.new_norm), cdir + "/m2c.json", m2c_run,
+          if (!m2c_stage.count(v.new_norm))
+            m2c_stage[v.new_norm] = run_train_stage(
+                {std::string("M2C new_norm=") + yn(v.new_norm), cdir + "/m2c.json",
+                 runs + (v.new_norm ? "/m2c_norm" : "/m2c_raw"),
                  {cache_set, std::string("model.new_norm=") + (v.new_norm ? "true" : "false")}},
-                cache_dir);
-          up += m2c_key[v.new_norm];
-          for (const auto& s : {std::string("model.music_entry=\"codes\""), "data.m2c_run=" + q(m2c_run),
+                data_key);
+          const StageRun& m2c = m2c_stage.at(v.new_norm);
+          up += m2c.key;
+          for (const auto& s : {std::string("model.music_entry=\"codes\""), "data.m2c_run=" + q(m2c.run_dir),
                                 std::string("data.new_norm=false")})
             set.push_back(s);
         } else {
@@ -167,20 +194,18 @@ std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& 
             set.push_back(s);
         }
         set.insert(set.end(), c.gpt_set.begin(), c.gpt_set.end());
-        const std::string gpt_run = runs + "/" + tag;
-        const std::string k_gpt = run_train_stage({"GPT " + tag, cdir + "/smgpt.json", gpt_run, set}, up);
+        const StageRun gpt = run_train_stage({"GPT " + tag, cdir + "/smgpt.json", runs + "/" + tag, set}, up);
+        const std::string& gpt_run = gpt.run_dir;
+        const std::string& k_gpt = gpt.key;
         const std::string key = digest(k_gpt + "|eval|" + std::to_string(seed));
         MetricSet m;
-        bool have = false;
-        if (io::file_exists(res_path)) {
-          const io::Json j = io::parse_json_text(io::read_text_file(res_path), res_path);
-          if (j.value("key", "") == key) {
-            m = metric_set_from_json(j["metrics"]);
-            have = true;
-            log_info("[ablate] ", tag, ": result exists, skipped");
-          }
-        }
-        if (!have) {
+        const std::string found = find_result(out + "/results", res_path, key);
+        const bool have = !found.empty();
+        if (have) {
+          m = metric_set_from_json(io::parse_json_text(io::read_text_file(found), found)["metrics"]);
+          log_info("[ablate] ", tag, ": result exists (", found, "), skipped");
+          if (found != res_path) io::atomic_write_text(res_path, io::read_text_file(found));
+        } else {
           generate_split(gpt_run, cache_dir, "test_set", out + "/generated/" + tag, static_cast<uint64_t>(seed), k_gpt);
           m = evaluate_pred_dir(out + "/generated/" + tag, dirs);
           io::make_dirs(out + "/results");

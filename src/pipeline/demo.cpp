@@ -170,38 +170,19 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   const std::string out = fs::absolute(out_arg).lexically_normal().string();
   io::make_dirs(out);
   const std::string corpus = out + "/corpus", cache_dir = out + "/cache", runs = out + "/runs",
-                    figs = out + "/figures";
+                    figs = out + "/figures";  // corpus and cache: make_synth_data's folders
   const std::string cdir = resolve_config_path(cfg.config_dir);
   StageClock clock;
-  clock.plan = {{"synthesize", 5},  {"prepare", 25},     {"pose VQ-VAE stage 1", 240}, {"pose VQ-VAE stage 2", 60},
+  clock.plan = {{"synthesize + prepare", 30},     {"pose VQ-VAE stage 1", 240}, {"pose VQ-VAE stage 2", 60},
                 {"M2C", 60},        {"SM-GPT", 240},     {"generate test songs", 30},  {"evaluate", 30},
                 {"report", 10}};
   DemoResult res;
 
-  // 1. synthesize
+  // 1-2. synthesize, prepare (the same folders and keys as `m2c ablate` on the synthetic corpus)
   clock.begin();
-  const io::Json synth_j = io::to_json(cfg.synth);
-  const std::string k_synth = digest(synth_j.dump() + "|" + std::to_string(cfg.synth_seed));
-  bool reused = stage_done(out + "/stages/synth.json", k_synth, {corpus + "/synth_info.json"});
-  if (!reused) {
-    const data::SynthSummary s = data::write_synth_corpus(corpus, cfg.synth, static_cast<uint64_t>(cfg.synth_seed));
-    log_info("[demo] SYNTHETIC corpus: ", s.songs, " songs, ", s.sequences, " sequences (train ", s.train,
-             ", val ", s.val, ", test ", s.test, ")");
-    mark_stage_done(out + "/stages/synth.json", k_synth, {corpus + "/synth_info.json"});
-  }
-  clock.end(reused);
-
-  // 2. prepare (reuses valid cache entries by itself)
-  clock.begin();
-  const std::string k_prep = digest(k_synth + "|prepare");
-  reused = stage_done(out + "/stages/prepare.json", k_prep, {cache_dir + "/manifest.json"});
-  if (!reused) {
-    const data::PrepareReport r = data::prepare_aistpp(corpus, "", cache_dir, data::PrepareConfig{});
-    M2C_CHECK(r.failed.empty(), "demo: prepare failed for ", r.failed.size(), " entries, first: ",
-              r.failed.front().first, ": ", r.failed.front().second);
-    mark_stage_done(out + "/stages/prepare.json", k_prep, {cache_dir + "/manifest.json"});
-  }
-  clock.end(reused);
+  const SynthData sd = make_synth_data(out, cfg.synth, cfg.synth_seed);
+  clock.end(sd.synth_reused && sd.prepare_reused);
+  const std::string& k_prep = sd.key;
 
   // 3-6. training
   const std::string cache_set = "data.cache=" + q(cache_dir);
@@ -211,28 +192,35 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     a.insert(a.end(), b.begin(), b.end());
     return a;
   };
-  const std::string pose_run = runs + "/pose_vqvae", root_run = runs + "/pose_vqvae_root", m2c_run = runs + "/m2c",
-                    gpt_run = runs + "/smgpt";
   clock.begin();
-  const std::string k_pose = run_train_stage(
-      {"pose VQ-VAE stage 1", cdir + "/pose_vqvae.json", pose_run, with(with({cache_set}, epochs(cfg.epochs_pose)), cfg.pose_set)}, k_prep,
-      &reused);
-  clock.end(reused);
+  const StageRun pose = run_train_stage(
+      {"pose VQ-VAE stage 1", cdir + "/pose_vqvae.json", runs + "/pose_vqvae",
+       with(with({cache_set}, epochs(cfg.epochs_pose)), cfg.pose_set)},
+      k_prep);
+  clock.end(pose.reused);
+  const std::string& pose_run = pose.run_dir;
   clock.begin();
-  const std::string k_root = run_train_stage({"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json", root_run,
-                                              with({cache_set, "train.init_from=" + q(pose_run)}, with(epochs(cfg.epochs_root), cfg.root_set))},
-                                             k_pose, &reused);
-  clock.end(reused);
+  const StageRun root = run_train_stage({"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json",
+                                         runs + "/pose_vqvae_root",
+                                         with({cache_set, "train.init_from=" + q(pose_run)},
+                                              with(epochs(cfg.epochs_root), cfg.root_set))},
+                                        pose.key);
+  clock.end(root.reused);
+  const std::string& root_run = root.run_dir;
   clock.begin();
-  const std::string k_m2c =
-      run_train_stage({"M2C", cdir + "/m2c.json", m2c_run, with(with({cache_set}, epochs(cfg.epochs_m2c)), cfg.m2c_set)}, k_prep, &reused);
-  clock.end(reused);
+  const StageRun m2cs = run_train_stage(
+      {"M2C", cdir + "/m2c.json", runs + "/m2c", with(with({cache_set}, epochs(cfg.epochs_m2c)), cfg.m2c_set)}, k_prep);
+  clock.end(m2cs.reused);
+  const std::string& m2c_run = m2cs.run_dir;
   clock.begin();
-  const std::string k_gpt = run_train_stage(
-      {"SM-GPT", cdir + "/smgpt.json", gpt_run,
-       with({cache_set, "data.pose_vqvae_run=" + q(root_run), "data.m2c_run=" + q(m2c_run)}, with(epochs(cfg.epochs_gpt), cfg.gpt_set))},
-      k_root + k_m2c, &reused);
-  clock.end(reused);
+  const StageRun gpt = run_train_stage(
+      {"SM-GPT", cdir + "/smgpt.json", runs + "/smgpt",
+       with({cache_set, "data.pose_vqvae_run=" + q(root_run), "data.m2c_run=" + q(m2c_run)},
+            with(epochs(cfg.epochs_gpt), cfg.gpt_set))},
+      root.key + m2cs.key);
+  clock.end(gpt.reused);
+  const std::string& gpt_run = gpt.run_dir;
+  const std::string& k_gpt = gpt.key;
 
   // 7. generate
   clock.begin();

@@ -1,4 +1,5 @@
 // Shared pipeline steps: a resumable training stage, generating a split, the evaluator's folders.
+#include <algorithm>
 #include <filesystem>
 
 #include "m2c/base/log.h"
@@ -18,18 +19,50 @@ std::string resolve_config_path(const std::string& path) {
   return io::file_exists(src) || fs::is_directory(src) ? src : path;
 }
 
-std::string run_train_stage(const TrainStage& s, const std::string& upstream_key, bool* reused) {
+namespace {
+std::vector<std::string> run_outputs(const std::string& run_dir) {
+  return {train::checkpoint_path(run_dir), train::run_config_path(run_dir), train::metrics_path(run_dir)};
+}
+}  // namespace
+
+std::string train_stage_key(const TrainStage& s, const std::string& upstream_key) {
+  const train::RunConfig cfg = train::load_run_config(resolve_config_path(s.config), s.overrides);
+  return digest(train::run_config_to_json(cfg).dump() + "|" + upstream_key);
+}
+
+std::string find_finished_run(const std::string& runs_dir, const std::string& key) {
+  std::error_code ec;
+  if (!fs::is_directory(runs_dir, ec)) return "";
+  std::vector<std::string> dirs;
+  for (const auto& e : fs::directory_iterator(runs_dir, ec))
+    if (e.is_directory(ec)) dirs.push_back(e.path().string());
+  std::sort(dirs.begin(), dirs.end());
+  for (const auto& d : dirs)
+    if (stage_done(d + "/stage.json", key, run_outputs(d))) return d;
+  return "";
+}
+
+StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   const train::RunConfig cfg = train::load_run_config(resolve_config_path(s.config), s.overrides);
   const io::Json resolved = train::run_config_to_json(cfg);
-  const std::string key = digest(resolved.dump() + "|" + upstream_key);
+  StageRun r{digest(resolved.dump() + "|" + upstream_key), s.run_dir, false};
+  const std::string& key = r.key;
   const std::string marker = s.run_dir + "/stage.json", started = s.run_dir + "/stage_started.json";
-  const std::vector<std::string> outs = {train::checkpoint_path(s.run_dir), train::run_config_path(s.run_dir),
-                                         train::metrics_path(s.run_dir)};
-  if (reused) *reused = false;
+  const std::vector<std::string> outs = run_outputs(s.run_dir);
   if (stage_done(marker, key, outs)) {
-    if (reused) *reused = true;
+    r.reused = true;
     log_info("[", s.name, "] done earlier (", s.run_dir, "), reused");
-    return key;
+    return r;
+  }
+  const fs::path parent = fs::path(s.run_dir).parent_path();
+  if (!parent.empty()) {
+    const std::string other = find_finished_run(parent.string(), key);
+    if (!other.empty()) {
+      r.run_dir = other;
+      r.reused = true;
+      log_info("[", s.name, "] the same run (key ", key, ") is done in ", other, ", reused");
+      return r;
+    }
   }
   // A run killed mid-way resumes when it was started with the same key.
   bool resume = false;
@@ -46,7 +79,28 @@ std::string run_train_stage(const TrainStage& s, const std::string& upstream_key
   log_info("[", s.name, "] training ", cfg.type(), " into ", s.run_dir, resume ? " (resuming)" : "");
   train::train_run(cfg, s.run_dir, resume);
   mark_stage_done(marker, key, outs);
-  return key;
+  return r;
+}
+
+SynthData make_synth_data(const std::string& out, const data::SynthConfig& sc, int64_t seed) {
+  SynthData d{out + "/corpus", out + "/cache", "", false, false};
+  const std::string k_synth = digest(io::to_json(sc).dump() + "|" + std::to_string(seed));
+  d.synth_reused = stage_done(out + "/stages/synth.json", k_synth, {d.corpus + "/synth_info.json"});
+  if (!d.synth_reused) {
+    const data::SynthSummary s = data::write_synth_corpus(d.corpus, sc, static_cast<uint64_t>(seed));
+    log_info("SYNTHETIC corpus: ", s.songs, " songs, ", s.sequences, " sequences (train ", s.train, ", val ", s.val,
+             ", test ", s.test, ")");
+    mark_stage_done(out + "/stages/synth.json", k_synth, {d.corpus + "/synth_info.json"});
+  }
+  d.key = digest(k_synth + "|prepare");
+  d.prepare_reused = stage_done(out + "/stages/prepare.json", d.key, {d.cache + "/manifest.json"});
+  if (!d.prepare_reused) {
+    const data::PrepareReport r = data::prepare_aistpp(d.corpus, "", d.cache, data::PrepareConfig{});
+    M2C_CHECK(r.failed.empty(), "prepare failed for ", r.failed.size(), " entries, first: ", r.failed.front().first,
+              ": ", r.failed.front().second);
+    mark_stage_done(out + "/stages/prepare.json", d.key, {d.cache + "/manifest.json"});
+  }
+  return d;
 }
 
 std::vector<std::string> generate_split(const std::string& smgpt_run, const std::string& cache_dir,

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <map>
 #include <regex>
 
 #include "common/test_util.h"
@@ -89,6 +90,61 @@ TEST(DemoSlow, ReducedDemoWritesReportFiguresViewerAndResumes) {
   EXPECT_EQ(fs::last_write_time(out + "/generated/stage.json"), t1);
   EXPECT_DOUBLE_EQ(r2.model.fid_k, r.model.fid_k);
   EXPECT_DOUBLE_EQ(*r2.random.bas, *r.random.bas);
+}
+
+// `m2c ablate` after `m2c demo` in the same output dir reuses the demo's corpus, cache, pose
+// VQ-VAE (stages 1, 2) and M2C runs (same keys); only the GPT of each variant is trained. A second
+// table sharing a variant reuses that GPT run and its result.
+TEST(DemoSlow, AblateReusesTheDemosRuns) {
+  const std::string d = m2c::testing::scratch_dir("pipeline_demo_ablate");
+  fs::remove_all(d);
+  fs::create_directories(d + "/configs");
+  // The tiny configs with 1 epoch each (the demo's epochs_* = 0: the configs' own).
+  const std::string tiny = std::string(M2C_SOURCE_DIR) + "/configs/tiny/";
+  for (const char* n : {"pose_vqvae", "pose_vqvae_root", "m2c", "smgpt"}) {
+    const m2c::io::Json j = {{"extends", tiny + n + ".json"}, {"train", {{"epochs", 1}}}};
+    m2c::io::atomic_write_text(d + "/configs/" + n + ".json", j.dump(2));
+  }
+  m2c::pipeline::DemoConfig cfg = small_demo();
+  cfg.config_dir = d + "/configs";
+  cfg.epochs_pose = cfg.epochs_root = cfg.epochs_m2c = cfg.epochs_gpt = 0;
+  const std::string out = d + "/out";
+  m2c::pipeline::run_demo(out, cfg);
+  std::map<std::string, fs::file_time_type> t;
+  for (const char* r : {"pose_vqvae", "pose_vqvae_root", "m2c"})
+    t[r] = fs::last_write_time(out + "/runs/" + r + "/checkpoint.safetensors");
+  const auto t_cache = fs::last_write_time(out + "/cache/manifest.json");
+
+  m2c::io::Json aj = {{"name", "t3"}, {"config_dir", cfg.config_dir}, {"seeds", {0}},
+                      {"synth", m2c::io::to_json(cfg.synth)}, {"synth_seed", cfg.synth_seed},
+                      {"variants", {{{"name", "all"}, {"m2c", true}, {"new_norm", true}, {"res_sampling", true}}}}};
+  const auto rows = m2c::pipeline::run_ablate(m2c::pipeline::ablation_config_from_json(aj, "t3"), "", out);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_TRUE(rows[0].failures.empty()) << rows[0].failures.front();
+  EXPECT_EQ(rows[0].fid_k.n, 1);
+  EXPECT_TRUE(std::isfinite(rows[0].fid_k.mean));
+  for (const auto& [r, t0] : t)
+    EXPECT_EQ(fs::last_write_time(out + "/runs/" + r + "/checkpoint.safetensors"), t0) << r << " was retrained";
+  EXPECT_EQ(fs::last_write_time(out + "/cache/manifest.json"), t_cache);
+  EXPECT_FALSE(fs::exists(out + "/runs/m2c_norm")) << "the demo's M2C (new norm on) is the same run";
+  EXPECT_FALSE(fs::exists(out + "/data")) << "the ablation uses the demo's corpus and cache";
+  EXPECT_TRUE(fs::exists(out + "/runs/all_s0/checkpoint.safetensors"));
+  const std::string gpt = m2c::io::read_text_file(out + "/runs/all_s0/config.json");
+  EXPECT_NE(gpt.find(out + "/runs/m2c\""), std::string::npos) << "the GPT reads the demo's M2C run";
+  EXPECT_NE(gpt.find(out + "/runs/pose_vqvae_root\""), std::string::npos);
+  EXPECT_TRUE(fs::exists(out + "/t3.md"));
+
+  // Another table with the same variant under another name: GPT run and result reused.
+  const auto t_gpt = fs::last_write_time(out + "/runs/all_s0/checkpoint.safetensors");
+  aj["name"] = "t2";
+  aj["variants"][0]["name"] = "same";
+  const auto rows2 = m2c::pipeline::run_ablate(m2c::pipeline::ablation_config_from_json(aj, "t2"), "", out);
+  ASSERT_EQ(rows2.size(), 1u);
+  EXPECT_DOUBLE_EQ(rows2[0].fid_k.mean, rows[0].fid_k.mean);
+  EXPECT_FALSE(fs::exists(out + "/runs/same_s0"));
+  EXPECT_FALSE(fs::exists(out + "/generated/same_s0")) << "the result was found by its key";
+  EXPECT_EQ(fs::last_write_time(out + "/runs/all_s0/checkpoint.safetensors"), t_gpt);
+  EXPECT_TRUE(fs::exists(out + "/t2.md"));
 }
 
 }  // namespace

@@ -5,6 +5,11 @@
 //     frame (Bailando's test loading); cond = padded[1:] (length T7); for the codes entry the
 //     frozen M2C encodes the padded song and the codes are shifted the same way; the dense entry
 //     applies the run's new-norm statistics if it was trained with them.
+//   normalisation = the statistics the models were trained with, read from the checkpoints:
+//     dense + data.new_norm: the GPT run's state.music_norm (train split); codes: the M2C run's
+//     norm.mean/std (train split), or with model.norm_stats "split" the held-out split's own
+//     statistics state.norm_split.{mean,std} (of the M2C run's data.val_split; generation is
+//     test time, so every song given here is normalised with them).
 //   seeds: the first up/down code; GT first codes (gt_seed) when generating for a test sequence,
 //     else fixed 423 / 12 (Bailando's in-the-wild demo) or random.
 //   loop: k = 0 .. T7-1, context = the last block_size - 1 = 28 tokens of each stream with the
@@ -32,6 +37,16 @@ struct GenerateOptions {
   int64_t seed_up = 423, seed_down = 12;  // fixed (Bailando's demo) or given codes
 };
 
+// What the GPT's music stream sees for a song: cond = padded[1:], (T7, n_feat) normalised
+// features (dense entry) or (T7, 2) M2C codes [k1, k2] (codes entry); the other one is empty.
+// m2c_input (codes entry only): the normalised padded song (T7 + 1, n_feat) the M2C encoded.
+struct MusicCondition {
+  std::vector<float> feat;
+  std::vector<int64_t> codes;
+  std::vector<float> m2c_input;
+  int64_t frames = 0;  // T7
+};
+
 struct Dance {
   std::vector<float> joints;  // (frames, 24, 3)
   int64_t frames = 0;
@@ -45,6 +60,8 @@ class Generator {
 
   // music: (T7, n_feat) raw features at 7.5 fps, T7 >= the run's music window (30 frames).
   Dance generate(const std::vector<float>& music, int64_t T7, const GenerateOptions& o) const;
+  // The music stream's input for generate() (the same checks on music).
+  MusicCondition condition(const std::vector<float>& music, int64_t T7) const;
   // The first up/down codes of a GT dance (T, 24, 3) joints: encoded like the GT in Bailando's
   // evaluation (velocity root zeroed, padded with its last frame to a multiple of the hop).
   std::pair<int64_t, int64_t> gt_seed(const std::vector<float>& joints, int64_t T) const;
@@ -59,6 +76,7 @@ class Generator {
   bool codes_ = false;
   int64_t n_feat_ = 438;
   std::vector<float> norm_mean_, norm_std_;  // dense + new_norm
+  models::NormStats code_norm_;              // codes + M2C norm_stats "split" (else undefined)
 };
 
 // Music features of an audio file with the run's preset (bailando7.5): (T7, 438).

@@ -21,14 +21,37 @@ namespace m2c::pipeline {
 // configs/<x> relative to the working directory, else to the source tree (M2C_SOURCE_DIR).
 std::string resolve_config_path(const std::string& path);
 
-// One training stage: `m2c train --config config --set overrides... --out run_dir`, skipped when
-// its marker (run_dir/stage.json) says done with the same key. Resumes a killed run whose
-// config.json matches. Returns the stage key (digest of the resolved config + upstream key).
+// One training stage: `m2c train --config config --set overrides... --out run_dir`. The stage key
+// is a digest of the resolved config + the upstream key (the data / upstream stages). Skipped
+// when run_dir's marker (run_dir/stage.json) says done with the same key; else when another
+// folder beside run_dir (the same runs/ dir, e.g. of an earlier `m2c demo` or another ablation
+// table in the same output dir) holds a finished run with that key, that run is reused where it
+// is (StageRun::run_dir says which). Else trains into run_dir, resuming a killed run that was
+// started with the same key.
 struct TrainStage {
   std::string name, config, run_dir;
   std::vector<std::string> overrides;
 };
-std::string run_train_stage(const TrainStage& s, const std::string& upstream_key, bool* reused = nullptr);
+struct StageRun {
+  std::string key;      // the stage key
+  std::string run_dir;  // the run to use downstream (s.run_dir or a reused sibling)
+  bool reused = false;  // finished earlier (not trained now)
+};
+StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key);
+// The stage key of `s` without running anything.
+std::string train_stage_key(const TrainStage& s, const std::string& upstream_key);
+// A finished run under runs_dir (one level: runs_dir/*/stage.json) with this key, "" if none
+// (first in name order when several).
+std::string find_finished_run(const std::string& runs_dir, const std::string& key);
+
+// The synthetic corpus and its cache the way `m2c demo` makes them (out/corpus, out/cache,
+// markers out/stages/{synth,prepare}.json), reused when done. `key` is the prepare stage key,
+// the upstream key of the training stages (so demo and ablate runs on it have equal keys).
+struct SynthData {
+  std::string corpus, cache, key;
+  bool synth_reused = false, prepare_reused = false;
+};
+SynthData make_synth_data(const std::string& out_dir, const data::SynthConfig& sc, int64_t seed);
 
 // Generates a dance for every sequence of `split` of the cache with the smgpt run (seeded by the
 // GT's first codes) into out_dir/<seq>.npy ((T, 24, 3) float32). Skipped when done (marker).
@@ -50,11 +73,9 @@ struct DemoConfig {
   std::string config_dir = "configs/tiny";
   int epochs_pose = 0, epochs_root = 0, epochs_m2c = 0;  // 0: the config's
   int epochs_gpt = 5;  // sized so the default demo fits 15 min on 2 busy cores (tiny config: 8)
-  // Extra "key=value" overrides of each stage's run config (after the epochs above).
-  // Default: stage-1 windows every 40 frames (Bailando's stride; the tiny config's 120 leaves the
-  // VQ-VAE too smooth to beat random codes on FID_k, measured).
-  std::vector<std::string> pose_set = {"data.windows.stride=40"};
-  std::vector<std::string> root_set, m2c_set, gpt_set;
+  // Extra "key=value" overrides of each stage's run config (after the epochs above); none by
+  // default, so the demo's runs are exactly configs/tiny's (and `m2c ablate` can reuse them).
+  std::vector<std::string> pose_set, root_set, m2c_set, gpt_set;
   int64_t gen_seed = 0;
   int viewer_clips = 8;
   int viewer_fps = 30;
@@ -99,9 +120,12 @@ struct AblationConfig {
   std::vector<int64_t> seeds = {0, 1, 2};
   std::vector<AblationVariant> variants;
   std::vector<std::string> gpt_set;  // extra overrides for every SM-GPT run
+  data::SynthConfig synth;           // the synthetic corpus when no cache is given (= the demo's)
+  int64_t synth_seed = 0;
 };
-// {"name", "config_dir", "seeds" or "n_seeds", "gpt_set": [...], "variants": [{"name", "m2c",
-//  "new_norm", "res_sampling", "paper": {"fid_k", "fid_g", "div_k", "div_g"}}]}; strict keys.
+// {"name", "config_dir", "seeds" or "n_seeds", "gpt_set": [...], "synth": {m2c synth keys},
+//  "synth_seed", "variants": [{"name", "m2c", "new_norm", "res_sampling",
+//  "paper": {"fid_k", "fid_g", "div_k", "div_g"}}]}; strict keys.
 AblationConfig ablation_config_from_json(const io::Json& j, const std::string& what);
 
 struct AblationRow {
@@ -112,7 +136,10 @@ struct AblationRow {
 // Writes out_dir/<name>.md and .csv from the rows (also used by the tests).
 void write_ablation_tables(const std::string& out_dir, const AblationConfig& c,
                            const std::vector<AblationRow>& rows, const std::string& note);
-// cache_dir empty: the demo's synthetic corpus is made under out_dir/data.
+// cache_dir empty: the synthetic corpus c.synth (seed c.synth_seed) is made in the demo's folders
+// out_dir/{corpus,cache} (make_synth_data), so `m2c demo` and `m2c ablate` on the same --out share
+// the corpus and every run with the same key (run_train_stage). A result (out_dir/results/*.json)
+// with the same key (GPT run + seed) is reused too, e.g. Table 2's rows after Table 3.
 std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& cache_dir,
                                     const std::string& out_dir);
 

@@ -1,0 +1,73 @@
+// Training stages are identified by their key (resolved config + upstream key): a finished run
+// with the same key in a sibling folder (an earlier demo or another table in the same output
+// dir) is reused where it is, not retrained; another config or upstream key trains anew.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "common/test_util.h"
+#include "m2c/io/file.h"
+#include "m2c/pipeline/pipeline.h"
+#include "m2c/train/run.h"
+#include "train/synth_runs.h"
+
+namespace fs = std::filesystem;
+namespace p = m2c::pipeline;
+
+namespace {
+
+TEST(Stages, AFinishedRunWithTheSameKeyIsReusedFromASiblingFolder) {
+  const std::string d = m2c::testing::scratch_dir("pipeline_stages");
+  fs::remove_all(d + "/runs");
+  m2c::io::Json j = m2c::testing::micro_config("pose_vqvae", {});
+  j["train"]["epochs"] = 1;
+  const std::string cfg = d + "/pose.json";
+  m2c::io::atomic_write_text(cfg, j.dump(2));
+
+  const p::StageRun a = p::run_train_stage({"first", cfg, d + "/runs/first", {}}, "upstream");
+  EXPECT_FALSE(a.reused);
+  EXPECT_EQ(a.run_dir, d + "/runs/first");
+  const std::string ck = m2c::train::checkpoint_path(a.run_dir);
+  ASSERT_TRUE(fs::exists(ck));
+  const auto t0 = fs::last_write_time(ck);
+  EXPECT_EQ(p::train_stage_key({"x", cfg, "anywhere", {}}, "upstream"), a.key);
+  EXPECT_EQ(p::find_finished_run(d + "/runs", a.key), a.run_dir);
+
+  // The same stage under another name: found by its key, nothing trained or created.
+  const p::StageRun b = p::run_train_stage({"second", cfg, d + "/runs/second", {}}, "upstream");
+  EXPECT_TRUE(b.reused);
+  EXPECT_EQ(b.run_dir, a.run_dir);
+  EXPECT_EQ(b.key, a.key);
+  EXPECT_FALSE(fs::exists(d + "/runs/second"));
+  // Its own folder again: reused in place.
+  const p::StageRun a2 = p::run_train_stage({"first", cfg, d + "/runs/first", {}}, "upstream");
+  EXPECT_TRUE(a2.reused);
+  EXPECT_EQ(a2.run_dir, a.run_dir);
+
+  // Another upstream key (other data) or another resolved config is another stage.
+  EXPECT_NE(p::train_stage_key({"x", cfg, "", {}}, "other data"), a.key);
+  const p::StageRun c = p::run_train_stage({"third", cfg, d + "/runs/third", {"train.seed=9"}}, "upstream");
+  EXPECT_FALSE(c.reused);
+  EXPECT_NE(c.key, a.key);
+  EXPECT_EQ(c.run_dir, d + "/runs/third");
+  EXPECT_TRUE(fs::exists(m2c::train::checkpoint_path(c.run_dir)));
+  EXPECT_EQ(fs::last_write_time(ck), t0) << "the first run was not retrained";
+  // A run whose outputs changed is not "finished" any more: not reused.
+  m2c::io::atomic_write_text(m2c::train::metrics_path(a.run_dir), "{}\n");
+  EXPECT_EQ(p::find_finished_run(d + "/runs", a.key), "");
+  EXPECT_EQ(p::find_finished_run(d + "/no_such_dir", a.key), "");
+}
+
+TEST(Ablate, SynthKeysAreParsedStrictly) {
+  m2c::io::Json j = m2c::io::load_config_file(std::string(M2C_SOURCE_DIR) + "/configs/ablation/table2.json");
+  j["synth"] = {{"genres", {"BR", "PO"}}, {"songs_per_genre", 2}};
+  j["synth_seed"] = 4;
+  const p::AblationConfig c = p::ablation_config_from_json(j, "t");
+  EXPECT_EQ(c.synth.genres, (std::vector<std::string>{"BR", "PO"}));
+  EXPECT_EQ(c.synth.songs_per_genre, 2);
+  EXPECT_EQ(c.synth_seed, 4);
+  j["synth"]["bogus"] = 1;
+  EXPECT_THROW(p::ablation_config_from_json(j, "t"), m2c::Error);
+}
+
+}  // namespace
