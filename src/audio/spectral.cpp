@@ -202,6 +202,17 @@ void filter_ranges(const MatF& fb, std::vector<int64_t>& lo, std::vector<int64_t
     hi[m] = b + 1;
   }
 }
+
+// out (M) = fb (M, K) x (K) over each filter's non-zero range, accumulated in double.
+void apply_filters(const MatF& fb, const std::vector<int64_t>& lo, const std::vector<int64_t>& hi,
+                   const float* x, float* out) {
+  for (int64_t m = 0; m < fb.rows; ++m) {
+    const float* f = fb.row(m);
+    double acc = 0.0;
+    for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(f[k]) * x[k];
+    out[m] = static_cast<float>(acc);
+  }
+}
 }  // namespace
 
 // fb: (M, K), d: (T, K) complex64 -> (T, M) = apply_filterbank(fb, magnitude(d, 2)), fused per frame.
@@ -220,12 +231,7 @@ MatF apply_filterbank_power(const MatF& fb, const MatCF& d) {
       const float m = static_cast<float>(std::sqrt(re * re + im * im));
       x[k] = m * m;
     }
-    for (int64_t m = 0; m < fb.rows; ++m) {
-      const float* f = fb.row(m);
-      double acc = 0.0;
-      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(f[k]) * x[k];
-      out(t, m) = static_cast<float>(acc);
-    }
+    apply_filters(fb, lo, hi, x.data(), out.row(t));
   }
   return out;
 }
@@ -247,12 +253,7 @@ MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const 
       const float m = static_cast<float>(std::sqrt(re * re + im * im));
       x[k] = m * m;
     }
-    for (int64_t m = 0; m < fb.rows; ++m) {
-      const float* w = fb.row(m);
-      double acc = 0.0;
-      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(w[k]) * x[k];
-      out(t, m) = static_cast<float>(acc);
-    }
+    apply_filters(fb, lo, hi, x.data(), out.row(t));
   });
   return out;
 }
@@ -266,12 +267,7 @@ MatF apply_filterbank(const MatF& fb, const MatF& s) {
   M2C_PARALLEL_FOR
   for (int64_t t = 0; t < s.rows; ++t) {
     const float* x = s.row(t);
-    for (int64_t m = 0; m < fb.rows; ++m) {
-      const float* f = fb.row(m);
-      double acc = 0.0;
-      for (int64_t k = lo[m]; k < hi[m]; ++k) acc += static_cast<double>(f[k]) * x[k];
-      out(t, m) = static_cast<float>(acc);
-    }
+    apply_filters(fb, lo, hi, x, out.row(t));
   }
   return out;
 }

@@ -110,41 +110,42 @@ namespace {
 
 constexpr int64_t kGeluBlock = 4096;  // elements per parallel task (a multiple of 16)
 
-// y (n) = 0.5 x (1 + erf(x / sqrt 2)).
-void gelu_forward_mvec(const float* x, float* y, int64_t n) {
+// Calls body(i, mask) for every 16-lane group [i, i + 16) of [0, n) (mask: the lanes < n), in
+// fixed blocks of kGeluBlock elements that run in parallel.
+template <class Body>
+void for_each_lane_group(int64_t n, Body body) {
   const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
   M2C_PARALLEL_FOR_IF(n >= kParallelElems)
   for (int64_t b = 0; b < nb; ++b) {
     const int64_t end = std::min(n, (b + 1) * kGeluBlock);
-    for (int64_t i = b * kGeluBlock; i < end; i += 16) {
-      const __mmask16 m = end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1);
-      const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
-      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-      const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
-      _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
-    }
+    for (int64_t i = b * kGeluBlock; i < end; i += 16)
+      body(i, end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1));
   }
+}
+
+// y (n) = 0.5 x (1 + erf(x / sqrt 2)).
+void gelu_forward_mvec(const float* x, float* y, int64_t n) {
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
+    const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
+    const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
+    const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
+    _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
+  });
 }
 
 // gx (n) += g (n) (cdf(x) + x pdf(x)).
 void gelu_backward_mvec(const float* g, const float* x, int64_t n, float* gx) {
-  const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t b = 0; b < nb; ++b) {
-    const int64_t end = std::min(n, (b + 1) * kGeluBlock);
-    for (int64_t i = b * kGeluBlock; i < end; i += 16) {
-      const __mmask16 m = end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1);
-      const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
-      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-      const __m512 cdf = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(_mm512_set1_ps(1.f), e));
-      const __m512 x2 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(-0.5f), v), v);
-      const __m512 pdf = _mm512_mul_ps(_mm512_set1_ps(kInvSqrt2Pi), _ZGVeN16v_expf(x2));
-      const __m512 d = _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
-      const __m512 acc = _mm512_maskz_loadu_ps(m, gx + i);
-      const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
-      _mm512_mask_storeu_ps(gx + i, m, _mm512_add_ps(acc, _mm512_mul_ps(gv, d)));
-    }
-  }
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
+    const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
+    const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
+    const __m512 cdf = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(_mm512_set1_ps(1.f), e));
+    const __m512 x2 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(-0.5f), v), v);
+    const __m512 pdf = _mm512_mul_ps(_mm512_set1_ps(kInvSqrt2Pi), _ZGVeN16v_expf(x2));
+    const __m512 d = _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
+    const __m512 acc = _mm512_maskz_loadu_ps(m, gx + i);
+    const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
+    _mm512_mask_storeu_ps(gx + i, m, _mm512_add_ps(acc, _mm512_mul_ps(gv, d)));
+  });
 }
 
 }  // namespace
