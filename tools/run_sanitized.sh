@@ -16,9 +16,9 @@
 #                     tests; add "slow" to the list to build every *_slow binary and run them too)
 #   ASAN_OPTIONS, UBSAN_OPTIONS are appended to the defaults below.
 #
-# .ci/run calls this with no arguments after `tools/run test`, i.e. the whole suite (estimated to
-# fit the 60-minute CI budget on 2 cores; the figures and how they were obtained: README,
-# "Sanitizers"). If it ever does not fit, `--fast` (every binary, no slow tests) is the fallback.
+# .ci/run calls this (no arguments, the whole suite) after `tools/run test` only when
+# M2C_CI_SANITIZE=1: it becomes the default once every layer has been found clean and the run
+# timed (README, "Reliability: sanitizers and fuzzing").
 # A clean clone builds from scratch (no ccache); the sanitizer runtimes (libasan8, liblsan0,
 # libubsan1) come with g++ (libgcc-12-dev) from `tools/run setup`.
 set -euo pipefail
