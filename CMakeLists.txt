@@ -73,7 +73,10 @@ if(CMAKE_BUILD_TYPE STREQUAL "Release")
   target_compile_options(m2c_options INTERFACE -O3)
 endif()
 if(M2C_SANITIZE)
-  target_compile_options(m2c_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  # GCC 12's -Wmaybe-uninitialized gives false positives inside libstdc++ (std::regex,
+  # std::function) once ASan instruments the code; GCC's manual warns of this interaction.
+  target_compile_options(m2c_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer
+                         $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
   target_link_options(m2c_options INTERFACE -fsanitize=address,undefined)
 endif()
 
