@@ -137,132 +137,94 @@ void scatter_samples(const float* src, int64_t ld, int64_t n0, int64_t gn, int64
     }
 }
 
-// ---- conv1d kernels ----
-// Forward and input gradient: samples in groups of G (batch_group) side by side along the GEMM's
-// columns, L = G To. GEMM rows sum in the same order for any G, so grouping changes no bits.
+// ---- the three GEMM passes shared by conv1d and conv_transpose1d ----
+// Samples go in groups of G (batch_group) side by side along the GEMM's columns, L = G Tc. GEMM
+// rows sum in the same order for any G, so grouping changes no bits.
 
-// y (N, Cout, To) = conv(x (N, Cin, T), w (Cout, Cin, K)).
-void conv1d_forward(const float* x, const float* w, const Geom& g, float* y) {
-  const int64_t CK = g.Cin * g.K;
-  const int64_t G = batch_group(g.N, g.To, CK + g.Cout), L = G * g.To;
+// out[n] (R, Tc) = [out[n] +] W (R, CK) @ im2col(src[n] (Cs, Ts)) (CK, Tc), CK = Cs K.
+void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, const float* w, int64_t R,
+                    int64_t Tc, const Geom& g, bool accumulate, float* out) {
+  const int64_t CK = Cs * g.K;
+  const int64_t G = batch_group(g.N, Tc, CK + R), L = G * Tc;
   Tensor col = Tensor::empty(Shape{CK, L});
-  Tensor yG = G > 1 ? Tensor::empty(Shape{g.Cout, L}) : Tensor();
+  Tensor outG = G > 1 ? Tensor::empty(Shape{R, L}) : Tensor();
   for (int64_t n0 = 0; n0 < g.N; n0 += G) {
     const int64_t gn = std::min(G, g.N - n0);
     M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
     for (int64_t j = 0; j < gn; ++j)
-      im2col(x + (n0 + j) * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
-             col.data() + j * g.To, L);
+      im2col(src + (n0 + j) * Cs * Ts, Cs, Ts, g.K, g.s, g.p, g.d, Tc, col.data() + j * Tc, L);
     if (G == 1) {
-      gemm(false, false, g.Cout, g.To, CK, 1.f, w, CK, col.data(), L, 0.f, y + n0 * g.Cout * g.To,
-           g.To);
+      gemm(false, false, R, Tc, CK, 1.f, w, CK, col.data(), L, accumulate ? 1.f : 0.f,
+           out + n0 * R * Tc, Tc);
     } else {
-      gemm(false, false, g.Cout, gn * g.To, CK, 1.f, w, CK, col.data(), L, 0.f, yG.data(), L);
-      scatter_samples(yG.data(), L, n0, gn, g.Cout, g.To, false, y);
+      gemm(false, false, R, gn * Tc, CK, 1.f, w, CK, col.data(), L, 0.f, outG.data(), L);
+      scatter_samples(outG.data(), L, n0, gn, R, Tc, accumulate, out);
     }
   }
+}
+
+// out[n] (Cd, Td) = [out[n] +] col2im(W^T (CK, R) @ src[n] (R, Tc)), CK = Cd K.
+void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, const float* w, int64_t Cd,
+                        int64_t Td, const Geom& g, bool accumulate, float* out) {
+  const int64_t CK = Cd * g.K;
+  const int64_t G = batch_group(g.N, Tc, CK + R), L = G * Tc;
+  Tensor col = Tensor::empty(Shape{CK, L});
+  Tensor srcG = G > 1 ? Tensor::empty(Shape{R, L}) : Tensor();
+  for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+    const int64_t gn = std::min(G, g.N - n0);
+    const float* sp = src + n0 * R * Tc;
+    if (G > 1) {
+      gather_samples(src, n0, gn, R, Tc, srcG.data(), L);
+      sp = srcG.data();
+    }
+    gemm(true, false, CK, gn * Tc, R, 1.f, w, CK, sp, L, 0.f, col.data(), L);
+    M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+    for (int64_t j = 0; j < gn; ++j) {
+      float* on = out + (n0 + j) * Cd * Td;
+      if (!accumulate) std::memset(on, 0, sizeof(float) * Cd * Td);
+      col2im_add(col.data() + j * Tc, L, Cd, Td, g.K, g.s, g.p, g.d, Tc, on);
+    }
+  }
+}
+
+// dw (R, CK) += sum_n a[n] (R, Tc) @ im2col(src[n] (Cs, Ts))^T, CK = Cs K.
+void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_t Cs, int64_t Ts,
+                 const Geom& g, float* dw) {
+  const int64_t CK = Cs * g.K;
+  const int64_t G = group_size(g.N, Tc), L = G * Tc;
+  Tensor colG = Tensor::empty(Shape{CK, L}), aG = Tensor::empty(Shape{R, L});
+  for (int64_t n0 = 0; n0 < g.N; n0 += G) {
+    const int64_t gn = std::min(G, g.N - n0);
+    M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
+    for (int64_t j = 0; j < gn; ++j)
+      im2col(src + (n0 + j) * Cs * Ts, Cs, Ts, g.K, g.s, g.p, g.d, Tc, colG.data() + j * Tc, L);
+    gather_samples(a, n0, gn, R, Tc, aG.data(), L);
+    gemm(false, true, R, CK, gn * Tc, 1.f, aG.data(), L, colG.data(), L, 1.f, dw, CK);
+  }
+}
+
+// ---- conv1d: x (N, Cin, T), w (Cout, Cin, K) -> y (N, Cout, To) ----
+void conv1d_forward(const float* x, const float* w, const Geom& g, float* y) {
+  w_times_im2col(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y);
 }
 
 // dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
 void conv1d_backward(const float* dy, const float* x, const float* w, const Geom& g, float* dx,
                      float* dw) {
-  const int64_t CK = g.Cin * g.K;
-  if (dx) {
-    const int64_t G = batch_group(g.N, g.To, CK + g.Cout), L = G * g.To;
-    Tensor dcol = Tensor::empty(Shape{CK, L});
-    Tensor dyG = G > 1 ? Tensor::empty(Shape{g.Cout, L}) : Tensor();
-    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
-      const int64_t gn = std::min(G, g.N - n0);
-      const float* dyp = dy + n0 * g.Cout * g.To;
-      if (G > 1) {
-        gather_samples(dy, n0, gn, g.Cout, g.To, dyG.data(), L);
-        dyp = dyG.data();
-      }
-      gemm(true, false, CK, gn * g.To, g.Cout, 1.f, w, CK, dyp, L, 0.f, dcol.data(), L);
-      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j)
-        col2im_add(dcol.data() + j * g.To, L, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
-                   dx + (n0 + j) * g.Cin * g.T);
-    }
-  }
-  if (dw) {
-    const int64_t G = group_size(g.N, g.To);
-    const int64_t L = G * g.To;
-    Tensor colG = Tensor::empty(Shape{CK, L}), dyG = Tensor::empty(Shape{g.Cout, L});
-    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
-      const int64_t gn = std::min(G, g.N - n0);
-      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j)
-        im2col(x + (n0 + j) * g.Cin * g.T, g.Cin, g.T, g.K, g.s, g.p, g.d, g.To,
-               colG.data() + j * g.To, L);
-      gather_samples(dy, n0, gn, g.Cout, g.To, dyG.data(), L);
-      gemm(false, true, g.Cout, CK, gn * g.To, 1.f, dyG.data(), L, colG.data(), L, 1.f, dw, CK);
-    }
-  }
+  if (dx) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx);
+  if (dw) weight_grad(dy, g.Cout, g.To, x, g.Cin, g.T, g, dw);
 }
 
-// ---- conv_transpose1d kernels ----
-
-// y (N, Cout, To) = convT(x (N, Cin, T), w (Cin, Cout, K)).
+// ---- conv_transpose1d: x (N, Cin, T), w (Cin, Cout, K) -> y (N, Cout, To) ----
 void conv_transpose1d_forward(const float* x, const float* w, const Geom& g, float* y) {
-  const int64_t CK = g.Cout * g.K;
-  const int64_t G = batch_group(g.N, g.T, CK + g.Cin), L = G * g.T;
-  Tensor col = Tensor::empty(Shape{CK, L});
-  Tensor xG = G > 1 ? Tensor::empty(Shape{g.Cin, L}) : Tensor();
-  for (int64_t n0 = 0; n0 < g.N; n0 += G) {
-    const int64_t gn = std::min(G, g.N - n0);
-    const float* xp = x + n0 * g.Cin * g.T;
-    if (G > 1) {
-      gather_samples(x, n0, gn, g.Cin, g.T, xG.data(), L);
-      xp = xG.data();
-    }
-    gemm(true, false, CK, gn * g.T, g.Cin, 1.f, w, CK, xp, L, 0.f, col.data(), L);
-    M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-    for (int64_t j = 0; j < gn; ++j) {
-      float* yn = y + (n0 + j) * g.Cout * g.To;
-      std::memset(yn, 0, sizeof(float) * g.Cout * g.To);
-      col2im_add(col.data() + j * g.T, L, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T, yn);
-    }
-  }
+  col2im_of_wt_times(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y);
 }
 
 // dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
 void conv_transpose1d_backward(const float* dy, const float* x, const float* w, const Geom& g,
                                float* dx, float* dw) {
-  const int64_t CK = g.Cout * g.K;
-  if (dx) {
-    const int64_t G = batch_group(g.N, g.T, CK + g.Cin), L = G * g.T;
-    Tensor col = Tensor::empty(Shape{CK, L});
-    Tensor dxG = G > 1 ? Tensor::empty(Shape{g.Cin, L}) : Tensor();
-    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
-      const int64_t gn = std::min(G, g.N - n0);
-      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j)
-        im2col(dy + (n0 + j) * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T,
-               col.data() + j * g.T, L);
-      if (G == 1) {
-        gemm(false, false, g.Cin, g.T, CK, 1.f, w, CK, col.data(), L, 1.f, dx + n0 * g.Cin * g.T,
-             g.T);
-      } else {
-        gemm(false, false, g.Cin, gn * g.T, CK, 1.f, w, CK, col.data(), L, 0.f, dxG.data(), L);
-        scatter_samples(dxG.data(), L, n0, gn, g.Cin, g.T, true, dx);
-      }
-    }
-  }
-  if (dw) {
-    const int64_t G = group_size(g.N, g.T);
-    const int64_t L = G * g.T;
-    Tensor colG = Tensor::empty(Shape{CK, L}), xG = Tensor::empty(Shape{g.Cin, L});
-    for (int64_t n0 = 0; n0 < g.N; n0 += G) {
-      const int64_t gn = std::min(G, g.N - n0);
-      M2C_PARALLEL_FOR_IF(gn > 1 && CK * L >= kParallelElems)
-      for (int64_t j = 0; j < gn; ++j)
-        im2col(dy + (n0 + j) * g.Cout * g.To, g.Cout, g.To, g.K, g.s, g.p, g.d, g.T,
-               colG.data() + j * g.T, L);
-      gather_samples(x, n0, gn, g.Cin, g.T, xG.data(), L);
-      gemm(false, true, g.Cin, CK, gn * g.T, 1.f, xG.data(), L, colG.data(), L, 1.f, dw, CK);
-    }
-  }
+  if (dx) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx);
+  if (dw) weight_grad(x, g.Cin, g.T, dy, g.Cout, g.To, g, dw);
 }
 
 Var conv_common(const Var& x, const Var& w, const Var& b, const Geom& g, bool transposed,
