@@ -37,6 +37,24 @@ VarImpl::~VarImpl() {
 Var::Var(Tensor data, bool requires_grad) : p_(std::make_shared<VarImpl>()) {
   p_->data = std::move(data);
   p_->requires_grad = requires_grad;
+  p_->handles.store(1, std::memory_order_relaxed);
+}
+
+// The last user handle of an op result that graph edges still refer to: its value is no longer
+// reachable by anyone but the graph, which never reads it (closures keep what they saved).
+void Var::release() noexcept {
+  if (!p_ || edge_) return;
+  if (p_->handles.fetch_sub(1, std::memory_order_acq_rel) == 1 && p_->node && p_.use_count() > 1 &&
+      p_->data.defined()) {
+    p_->released_shape = p_->data.shape();
+    p_->data = Tensor();
+  }
+}
+
+void Var::make_edge() noexcept {
+  if (!p_ || edge_) return;
+  release();
+  edge_ = true;
 }
 
 Var Var::param(Tensor data, std::string name) {
@@ -63,14 +81,14 @@ void Var::zero_grad() const {
 
 const Tensor& grad_ref(const Var& v) {
   VarImpl* p = v.impl();
-  if (!p->grad.defined()) p->grad = Tensor::zeros(p->data.shape());
+  if (!p->grad.defined()) p->grad = Tensor::zeros(p->value_shape());
   return p->grad;
 }
 
 void accumulate_grad(const Var& v, const Tensor& g) {
   VarImpl* p = v.impl();
-  M2C_CHECK(g.shape() == p->data.shape(), "accumulate_grad: gradient shape ", g.shape().str(),
-            " does not match value shape ", p->data.shape().str(), p->name.empty() ? "" : " of '",
+  M2C_CHECK(g.shape() == p->value_shape(), "accumulate_grad: gradient shape ", g.shape().str(),
+            " does not match value shape ", p->value_shape().str(), p->name.empty() ? "" : " of '",
             p->name, p->name.empty() ? "" : "'");
   if (!p->grad.defined()) {
     p->grad = g.clone();  // == zero-fill + add
@@ -89,6 +107,7 @@ Var make_result(Tensor out, const char* op, std::vector<Var> inputs, BackwardFn 
     auto node = std::make_shared<Node>();
     node->op = op;
     node->inputs = std::move(inputs);
+    for (Var& in : node->inputs) in.make_edge();
     node->backward = std::move(backward);
     r.impl()->node = std::move(node);
   }
@@ -128,8 +147,8 @@ void Var::backward(const Tensor& grad_out, bool retain_graph) const {
     if (idx < n.inputs.size()) {
       const Var& in = n.inputs[idx++];
       VarImpl* c = in.p_.get();
-      M2C_CHECK(!(c && c->graph_freed && c->requires_grad),
-                "backward: an input of '", n.op, "' is the result of a graph that an earlier "
+      M2C_CHECK(!(c && c->graph_freed && c->requires_grad), "backward: an input of '", n.op,
+                "' is the result of a graph that an earlier "
                 "backward() already freed (pass retain_graph = true to the first call)");
       if (c && c->node && c->requires_grad && visited.insert(c).second) {
         stack.emplace_back(c, 0);

@@ -45,65 +45,78 @@ void map_backward(const float* g, const float* s, int64_t n, float* gx, D d) {
   for (int64_t i = 0; i < n; ++i) gx[i] += g[i] * d(s[i]);
 }
 
-// Records a unary op whose derivative is a function of the saved input (use_y false) or output.
+// What a unary op's derivative is a function of, and so what its closure keeps alive.
+enum class Saves { kNothing, kInput, kOutput };
+
+// Records a unary op whose derivative d is a function of the saved input or output (or of
+// nothing: d is then called with 0).
 template <class F, class D>
-Var unary(const Var& a, const char* name, bool use_y, F f, D d) {
+Var unary(const Var& a, const char* name, Saves saves, F f, D d) {
   M2C_CHECK(a.defined(), name, ": undefined input");
   Tensor y = map_forward(a.data(), f);
-  Tensor saved = use_y ? Tensor() : a.data();
   // Capturing y (the output Tensor, not the Var) is cycle-free.
-  Tensor ys = use_y ? y : Tensor();
-  return autograd::make_result(y, name, {a},
-                               [saved, ys, d](const Tensor& g, std::span<const Var> in) {
-                                 const Tensor& s = saved.defined() ? saved : ys;
-                                 map_backward(g.data(), s.data(), g.numel(), gptr(in[0]), d);
-                               });
+  Tensor s = saves == Saves::kInput ? a.data() : saves == Saves::kOutput ? y : Tensor();
+  return autograd::make_result(y, name, {a}, [s, d](const Tensor& g, std::span<const Var> in) {
+    if (s.defined()) {
+      map_backward(g.data(), s.data(), g.numel(), gptr(in[0]), d);
+    } else {
+      const float c = d(0.f);
+      float* gx = gptr(in[0]);
+      const float* gp = g.data();
+      const int64_t n = g.numel();
+      M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+      for (int64_t i = 0; i < n; ++i) gx[i] += gp[i] * c;
+    }
+  });
 }
 
 }  // namespace
 
 Var neg(const Var& a) {
   return unary(
-      a, "neg", false, [](float x) { return -x; }, [](float) { return -1.f; });
+      a, "neg", Saves::kNothing, [](float x) { return -x; }, [](float) { return -1.f; });
 }
 Var add_scalar(const Var& a, float s) {
   return unary(
-      a, "add_scalar", false, [s](float x) { return x + s; }, [](float) { return 1.f; });
+      a, "add_scalar", Saves::kNothing, [s](float x) { return x + s; }, [](float) { return 1.f; });
 }
 Var mul_scalar(const Var& a, float s) {
   return unary(
-      a, "mul_scalar", false, [s](float x) { return x * s; }, [s](float) { return s; });
+      a, "mul_scalar", Saves::kNothing, [s](float x) { return x * s; }, [s](float) { return s; });
 }
 Var rsub_scalar(float s, const Var& a) {
   return unary(
-      a, "rsub_scalar", false, [s](float x) { return s - x; }, [](float) { return -1.f; });
+      a, "rsub_scalar", Saves::kNothing, [s](float x) { return s - x; },
+      [](float) { return -1.f; });
 }
 Var rdiv_scalar(float s, const Var& a) {
   return unary(
-      a, "rdiv_scalar", false, [s](float x) { return s / x; },
+      a, "rdiv_scalar", Saves::kInput, [s](float x) { return s / x; },
       [s](float x) { return -s / (x * x); });
 }
 Var exp(const Var& a) {
   return unary(
-      a, "exp", true, [](float x) { return std::exp(x); }, [](float y) { return y; });
+      a, "exp", Saves::kOutput, [](float x) { return std::exp(x); }, [](float y) { return y; });
 }
 Var log(const Var& a) {
   return unary(
-      a, "log", false, [](float x) { return std::log(x); }, [](float x) { return 1.f / x; });
+      a, "log", Saves::kInput, [](float x) { return std::log(x); },
+      [](float x) { return 1.f / x; });
 }
 Var tanh(const Var& a) {
   return unary(
-      a, "tanh", true, [](float x) { return std::tanh(x); }, [](float y) { return 1.f - y * y; });
+      a, "tanh", Saves::kOutput, [](float x) { return std::tanh(x); },
+      [](float y) { return 1.f - y * y; });
 }
 Var sigmoid(const Var& a) {
   return unary(
-      a, "sigmoid", true, [](float x) { return 1.f / (1.f + std::exp(-x)); },
+      a, "sigmoid", Saves::kOutput, [](float x) { return 1.f / (1.f + std::exp(-x)); },
       [](float y) { return y * (1.f - y); });
 }
 Var relu(const Var& a) {
   return unary(
-      a, "relu", false, [](float x) { return x > 0.f ? x : 0.f; },
-      [](float x) { return x > 0.f ? 1.f : 0.f; });
+      a, "relu", Saves::kOutput, [](float x) { return x > 0.f ? x : 0.f; },
+      [](float y) { return y > 0.f ? 1.f : 0.f; });  // y > 0 exactly when x > 0
 }
 #if M2C_GELU_MVEC
 namespace {
@@ -162,7 +175,7 @@ Var gelu(const Var& a) {
 #else
 Var gelu(const Var& a) {
   return unary(
-      a, "gelu", false, [](float x) { return 0.5f * x * (1.f + std::erf(x * kInvSqrt2)); },
+      a, "gelu", Saves::kInput, [](float x) { return 0.5f * x * (1.f + std::erf(x * kInvSqrt2)); },
       [](float x) {
         const float cdf = 0.5f * (1.f + std::erf(x * kInvSqrt2));
         const float pdf = kInvSqrt2Pi * std::exp(-0.5f * x * x);
@@ -172,15 +185,16 @@ Var gelu(const Var& a) {
 #endif
 Var sqrt(const Var& a) {
   return unary(
-      a, "sqrt", true, [](float x) { return std::sqrt(x); }, [](float y) { return 0.5f / y; });
+      a, "sqrt", Saves::kOutput, [](float x) { return std::sqrt(x); },
+      [](float y) { return 0.5f / y; });
 }
 Var square(const Var& a) {
   return unary(
-      a, "square", false, [](float x) { return x * x; }, [](float x) { return 2.f * x; });
+      a, "square", Saves::kInput, [](float x) { return x * x; }, [](float x) { return 2.f * x; });
 }
 Var abs(const Var& a) {
   return unary(
-      a, "abs", false, [](float x) { return std::fabs(x); },
+      a, "abs", Saves::kInput, [](float x) { return std::fabs(x); },
       [](float x) { return x > 0.f ? 1.f : (x < 0.f ? -1.f : 0.f); });
 }
 

@@ -10,10 +10,16 @@
 //   each node once in reverse topological order, then frees every closure, saved tensor and
 //   non-leaf grad unless retain_graph. Leaf grads accumulate across backward() calls until
 //   zero_grad().
+// - Memory (as PyTorch): a graph edge (a Node's input) does not keep its Var's value alive. When
+//   the last user-held Var handle of an op result goes away, its data is released and only the
+//   tensors the closures saved remain; inputs arrive at closures with their shape, requires_grad
+//   and grad, never their data.
 // - NoGradGuard (thread-local) disables recording: ops return plain Vars without nodes.
 // - A result requires grad iff grad mode is on and some input requires grad.
 #pragma once
 
+#include <atomic>
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <span>
@@ -30,21 +36,48 @@ using tensor::Tensor;
 
 class Var;
 struct Node;
+using BackwardFn = std::function<void(const Tensor& gout, std::span<const Var> inputs)>;
 
 struct VarImpl {
-  Tensor data;
+  Tensor data;  // released (undefined) once only graph edges refer to an op result
   Tensor grad;  // undefined until first touched by backward
   bool requires_grad = false;
   std::shared_ptr<Node> node;  // null for leaves
   bool graph_freed = false;    // an op result whose node backward() already released
   std::string name;
-  ~VarImpl();  // releases long graphs iteratively (no deep recursion)
+  std::atomic<int32_t> handles{0};  // user-held Var handles (graph edges are not counted)
+  Shape released_shape;             // data's shape after its release (for the gradient)
+  ~VarImpl();                       // releases long graphs iteratively (no deep recursion)
+  const Shape& value_shape() const { return data.defined() ? data.shape() : released_shape; }
 };
 
 class Var {
  public:
   Var() = default;  // undefined
   explicit Var(Tensor data, bool requires_grad = false);
+  Var(const Var& o) : p_(o.p_) { acquire(); }
+  Var(Var&& o) noexcept : p_(std::move(o.p_)), edge_(o.edge_) { o.edge_ = false; }
+  Var& operator=(const Var& o) {
+    if (this != &o) {
+      Var t(o);
+      swap(t);
+    }
+    return *this;
+  }
+  Var& operator=(Var&& o) noexcept {
+    if (this != &o) {
+      release();
+      p_ = std::move(o.p_);
+      edge_ = o.edge_;
+      o.edge_ = false;
+    }
+    return *this;
+  }
+  ~Var() { release(); }
+  void swap(Var& o) noexcept {
+    std::swap(p_, o.p_);
+    std::swap(edge_, o.edge_);
+  }
   // A named leaf that requires grad (a parameter).
   static Var param(Tensor data, std::string name = {});
 
@@ -79,10 +112,16 @@ class Var {
 
  private:
   friend struct VarImpl;  // iterative release of long chains
-  std::shared_ptr<VarImpl> p_;
-};
+  friend Var make_result(Tensor out, const char* op, std::vector<Var> inputs, BackwardFn backward);
+  void acquire() {
+    if (p_) p_->handles.fetch_add(1, std::memory_order_relaxed);
+  }
+  void release() noexcept;
+  void make_edge() noexcept;  // turn this handle into an uncounted graph edge
 
-using BackwardFn = std::function<void(const Tensor& gout, std::span<const Var> inputs)>;
+  std::shared_ptr<VarImpl> p_;
+  bool edge_ = false;  // held by a Node as an input: does not keep the value alive
+};
 
 struct Node {
   const char* op = "";
