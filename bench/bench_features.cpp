@@ -1,11 +1,15 @@
 // `m2c_bench features --audio FILE --preset P [--runs N] [--threads N] [--song-seconds S]`: the
 // full 438-d extraction (decode excluded, as in ../shared/bench/README.md's librosa figures),
 // median over N runs after one warm-up, then the same on a synthetic S-second song (default 240 s:
-// the clip tiled) at the preset's rate. Prints one JSON line; the librosa anchors are 1.136 s
-// (12 s at 30720 Hz) and 0.138 s (12 s at 3840 Hz).
+// the clip tiled) at the preset's rate. Prints one JSON line (medians, minima, process CPU time
+// and the song's minor page faults per run); the librosa anchors are 1.136 s (12 s at 30720 Hz)
+// and 0.138 s (12 s at 3840 Hz). --profile times each stage as extract_features calls them
+// (wall and CPU minima, stderr). On a shared machine compare CPU minima of interleaved runs.
+#include <sys/resource.h>
 #include <ctime>
 
 #include <algorithm>
+#include <memory>
 #include <cstdio>
 #include <utility>
 #include <string>
@@ -30,45 +34,69 @@ double cpu_s() {
 // Times each stage of extract_features separately (minimum over `runs`), printed to stderr.
 void profile_stages(const std::vector<float>& y, const audio::FeatureConfig& c, int runs) {
   using namespace audio;
-  std::vector<std::pair<std::string, double>> best;
+  struct Stage {
+    std::string name;
+    double wall_ms, cpu_ms;
+  };
+  std::vector<Stage> best;
   auto timed = [&](const std::string& name, auto&& fn) {
-    const double t0 = now_s();
+    const double t0 = now_s(), c0 = cpu_s();
     fn();
-    const double dt = (now_s() - t0) * 1e3;
+    const double dt = (now_s() - t0) * 1e3, dc = (cpu_s() - c0) * 1e3;
     for (auto& b : best)
-      if (b.first == name) {
-        b.second = std::min(b.second, dt);
+      if (b.name == name) {
+        b.wall_ms = std::min(b.wall_ms, dt);
+        b.cpu_ms = std::min(b.cpu_ms, dc);
         return;
       }
-    best.push_back({name, dt});
+    best.push_back({name, dt, dc});
   };
   for (int r = 0; r < runs; ++r) {
-    MatCF d;
     MatF mel;
     HpssSignals hp;
     double tuning = 0;
-    MatCF q;
+    MatF q;
     OnsetResult on;
     // The calls extract_features makes, in its order.
-    timed("stft", [&] { d = stft(y, c.stft); });
-    timed("mel+db+mfcc+delta", [&] {
-      mel = apply_filterbank_power(mel_filterbank(c.sr, c.stft.n_fft, c.mel), d);
-      delta(mfcc(power_to_db(mel, c.db), c.mfcc), c.delta);
-    });
-    timed("hpss", [&] { hp = hpss(y, c.stft, c.hpss, &d); });
+    const std::shared_ptr<const Filterbank> fb = cached_mel_filterbank(c.sr, c.stft.n_fft, c.mel);
+    if (streams_stft(static_cast<int64_t>(y.size()), c)) {
+      timed("stft+mel+hpss", [&] {
+        HpssMel hm = hpss_with_melspec(y, c.stft, c.hpss, *fb);
+        mel = std::move(hm.melspec);
+        hp = std::move(hm.signals);
+      });
+      timed("db+mfcc+delta", [&] { delta(mfcc(power_to_db(mel, c.db), c.mfcc), c.delta); });
+    } else {
+      MatCF d;
+      timed("stft", [&] { d = stft(y, c.stft); });
+      timed("mel+db+mfcc+delta", [&] {
+        mel = apply_filterbank_power(*fb, d);
+        delta(mfcc(power_to_db(mel, c.db), c.mfcc), c.delta);
+      });
+      timed("hpss", [&] { hp = hpss(y, c.stft, c.hpss, &d); });
+    }
     timed("tuning", [&] { tuning = estimate_tuning_stft(hp.harmonic, c.stft, c.sr, c.tuning_est); });
-    timed("cqt", [&] { q = cqt(hp.harmonic, c.sr, tuning, c.cqt); });
-    timed("chroma", [&] { chroma_from_cqt(magnitude(q, 1.0), c.cqt.bins_per_octave, c.cqt.fmin, c.chroma); });
+    timed("cqt", [&] { q = cqt_magnitude(hp.harmonic, c.sr, tuning, c.cqt); });
+    timed("chroma", [&] { chroma_from_cqt(q, c.cqt.bins_per_octave, c.cqt.fmin, c.chroma); });
     timed("onset", [&] { on = onset_strength(hp.percussive, c.sr, c.onset); });
     timed("tempogram", [&] { tempogram(on.env, c.tempogram); });
     timed("beat_track", [&] { beat_track(on.env, c.sr, c.beat); });
   }
-  double total = 0;
+  double total = 0, total_cpu = 0;
+  std::fprintf(stderr, "  %-20s %8s    %8s\n", "stage", "wall", "cpu (all threads)");
   for (const auto& b : best) {
-    std::fprintf(stderr, "  %-20s %8.2f ms\n", b.first.c_str(), b.second);
-    total += b.second;
+    std::fprintf(stderr, "  %-20s %8.2f ms %8.2f ms\n", b.name.c_str(), b.wall_ms, b.cpu_ms);
+    total += b.wall_ms;
+    total_cpu += b.cpu_ms;
   }
-  std::fprintf(stderr, "  %-20s %8.2f ms\n", "sum of minima", total);
+  std::fprintf(stderr, "  %-20s %8.2f ms %8.2f ms\n", "sum of minima", total, total_cpu);
+}
+
+// Minor page faults of the process so far (fresh pages of large allocations).
+double minor_faults() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return static_cast<double>(ru.ru_minflt);
 }
 
 }  // namespace
@@ -109,20 +137,23 @@ int bench_features(const std::vector<std::string>& argv) {
   }
   const double clip_s = static_cast<double>(a.samples.size()) / cfg.sr;
   const double librosa_s = cfg.sr == 30720.0 ? 1.136 * clip_s / 12.0 : 0.138 * clip_s / 12.0;
-  double song_ms = 0, song_cpu_ms = 0;
+  double song_ms = 0, song_cpu_ms = 0, song_faults = 0, song_cpu_min_ms = 0;
   const double song_s = args.get_double("song-seconds");
   if (song_s > 0) {
     std::vector<float> song(static_cast<size_t>(song_s * cfg.sr));
     for (size_t i = 0; i < song.size(); ++i) song[i] = a.samples[i % a.samples.size()];
-    std::vector<double> st, sc;
+    std::vector<double> st, sc, sf;
     for (int i = 0; i < std::min(runs, 3); ++i) {
-      const double t0 = now_s(), c0 = cpu_s();
+      const double t0 = now_s(), c0 = cpu_s(), f0 = minor_faults();
       audio::extract_features(song, cfg);
       st.push_back(now_s() - t0);
       sc.push_back(cpu_s() - c0);
+      sf.push_back(minor_faults() - f0);
     }
     song_ms = median(st) * 1e3;
     song_cpu_ms = median(sc) * 1e3;
+    song_faults = median(sf);
+    song_cpu_min_ms = *std::min_element(sc.begin(), sc.end()) * 1e3;
     if (args.get_flag("profile")) {
       std::fprintf(stderr, "stages of the %.0f-s song (one run):\n", song_s);
       profile_stages(song, cfg, 1);
@@ -130,11 +161,12 @@ int bench_features(const std::vector<std::string>& argv) {
   }
   std::printf(
       "{\"bench\":\"features\",\"preset\":\"%s\",\"threads\":%d,\"clip_seconds\":%.3f,\"frames\":%lld,"
-      "\"runs\":%d,\"ms_median\":%.2f,\"cpu_ms_median\":%.2f,\"librosa_ms_scaled\":%.1f,"
+      "\"runs\":%d,\"ms_median\":%.2f,\"cpu_ms_median\":%.2f,\"ms_min\":%.2f,\"cpu_ms_min\":%.2f,\"librosa_ms_scaled\":%.1f,"
       "\"speedup_vs_librosa\":%.1f,\"song_seconds\":%.0f,\"song_ms_median\":%.1f,\"song_cpu_ms_median\":%.1f,"
-      "\"peak_rss_mb\":%.1f}\n",
+      "\"song_cpu_ms_min\":%.1f,\"song_minor_faults_median\":%.0f,\"peak_rss_mb\":%.1f}\n",
       cfg.name.c_str(), num_threads(), clip_s, static_cast<long long>(frames), runs, clip_ms, median(cpu) * 1e3,
-      librosa_s * 1e3, librosa_s * 1e3 / clip_ms, song_s, song_ms, song_cpu_ms, peak_rss_mb());
+      *std::min_element(times.begin(), times.end()) * 1e3, *std::min_element(cpu.begin(), cpu.end()) * 1e3,
+      librosa_s * 1e3, librosa_s * 1e3 / clip_ms, song_s, song_ms, song_cpu_ms, song_cpu_min_ms, song_faults, peak_rss_mb());
   return 0;
 }
 

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <tuple>
 #ifdef __AVX512F__
 #include <immintrin.h>
 #endif
@@ -15,6 +16,7 @@
 #include "m2c/audio/spectral.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
+#include "setup_cache.h"
 #include "stft_impl.h"
 
 namespace m2c::audio {
@@ -77,7 +79,29 @@ void halving_block64(const float* xe, const float* xo, int64_t t0, const double*
 }  // namespace
 
 // x: (n,) -> (floor(n * ratio),), resampy.interpn's resample_f with float32 accumulation.
+namespace {
+// resampy_resample into y (any float vector; every output is written, so an UninitVector is never
+// zero-filled first); `reserve` >= the output length leaves room for librosa's fix_length.
+// Even/odd halves of the input of the exact 2:1 path; a caller resampling repeatedly (the CQT's
+// octaves) passes one so the buffers are allocated (and page-faulted) once.
+struct HalvingScratch {
+  UninitVector<float> xe, xo;
+};
+template <class Vec>
+void resampy_resample_into(std::span<const float> x, double sr_orig, double sr_new, Vec& y, size_t reserve,
+                           HalvingScratch* scratch = nullptr);
+}  // namespace
+
 std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, double sr_new) {
+  std::vector<float> y;
+  resampy_resample_into(x, sr_orig, sr_new, y, 0);
+  return y;
+}
+
+namespace {
+template <class Vec>
+void resampy_resample_into(std::span<const float> x, double sr_orig, double sr_new, Vec& y, size_t reserve,
+                           HalvingScratch* scratch) {
   M2C_CHECK(sr_orig > 0 && sr_new > 0, "resampy_resample: rates must be > 0");
   const double ratio = sr_new / sr_orig;
   const int64_t n_orig = static_cast<int64_t>(x.size());
@@ -102,19 +126,29 @@ std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, do
       time_register += time_increment;
     }
   }
-  std::vector<float> y(static_cast<size_t>(n_out), 0.0f);
+  y.clear();
+  y.reserve(std::max(reserve, static_cast<size_t>(n_out)));
+  y.resize(static_cast<size_t>(n_out));  // every y[t] is written below
   // Exact 2:1 halving (the CQT's case): every output has eta = 0, left taps win[256 i] on x[2t - i],
   // right taps win[256 + 256 k] on x[2t + 1 + k]. Interior outputs (all 32 + 31 taps present) run
   // 32 at a time on the even/odd halves of x with the same per-tap float32 rounding order.
   int64_t fast_lo = n_out, fast_hi = n_out;
-  std::vector<float> xe, xo;
+  HalvingScratch own;
+  UninitVector<float>& xe = scratch ? scratch->xe : own.xe;  // written in full below (no zero fill)
+  UninitVector<float>& xo = scratch ? scratch->xo : own.xo;
   if (ratio == 0.5 && index_step == 256 && nwin == 8193) {
     fast_lo = 16;                                   // n + 1 >= 32
     fast_hi = std::max<int64_t>(fast_lo, (n_orig - 32) / 2 + 1);  // n_orig - 2t - 1 >= 31
     fast_hi = std::min(fast_hi, n_out);
-    xe.resize(static_cast<size_t>((n_orig + 1) / 2 + 1), 0.0f);
-    xo.resize(static_cast<size_t>(n_orig / 2 + 1), 0.0f);
-    for (int64_t i = 0; i < n_orig; ++i) (i % 2 ? xo[i / 2] : xe[i / 2]) = x[i];
+    xe.resize(static_cast<size_t>((n_orig + 1) / 2 + 1));
+    xo.resize(static_cast<size_t>(n_orig / 2 + 1));
+    xe.back() = 0.0f;  // the split below writes xe[0, (n+1)/2) and xo[0, n/2)
+    xo.back() = 0.0f;
+    M2C_PARALLEL_FOR
+    for (int64_t i = 0; i < (n_orig + 1) / 2; ++i) {  // disjoint writes per i
+      xe[i] = x[2 * i];
+      if (2 * i + 1 < n_orig) xo[i] = x[2 * i + 1];
+    }
     double wl[32], wr[31];
     for (int i = 0; i < 32; ++i) wl[i] = win[256 * i];
     for (int k = 0; k < 31; ++k) wr[k] = win[256 + 256 * k];
@@ -172,19 +206,34 @@ std::vector<float> resampy_resample(std::span<const float> x, double sr_orig, do
     }
     y[t] = acc;
   }
-  return y;
 }
+}  // namespace
 
-std::vector<float> librosa_resample(std::span<const float> x, double sr_orig, double sr_new, bool scale) {
-  if (sr_orig == sr_new) return std::vector<float>(x.begin(), x.end());
+namespace {
+// librosa_resample into y (see there).
+template <class Vec>
+void librosa_resample_into(std::span<const float> x, double sr_orig, double sr_new, bool scale, Vec& y,
+                           HalvingScratch* scratch = nullptr) {
+  if (sr_orig == sr_new) {
+    y.assign(x.begin(), x.end());
+    return;
+  }
   const double ratio = sr_new / sr_orig;
   const int64_t n_samples = static_cast<int64_t>(std::ceil(static_cast<double>(x.size()) * ratio));
-  std::vector<float> y = resampy_resample(x, sr_orig, sr_new);
-  y.resize(static_cast<size_t>(n_samples), 0.0f);  // util.fix_length
+  resampy_resample_into(x, sr_orig, sr_new, y, static_cast<size_t>(n_samples), scratch);
+  y.resize(static_cast<size_t>(n_samples), 0.0f);  // util.fix_length (capacity reserved: no copy)
   if (scale) {
     const float s = static_cast<float>(std::sqrt(ratio));  // float32 /= python float
-    for (float& v : y) v /= s;
+    const int64_t n = static_cast<int64_t>(y.size());
+    M2C_PARALLEL_FOR
+    for (int64_t i = 0; i < n; ++i) y[i] /= s;
   }
+}
+}  // namespace
+
+std::vector<float> librosa_resample(std::span<const float> x, double sr_orig, double sr_new, bool scale) {
+  std::vector<float> y;
+  librosa_resample_into(x, sr_orig, sr_new, scale, y);
   return y;
 }
 
@@ -288,8 +337,15 @@ SparseBasis cqt_filter_fft(double sr, double fmin, int n_filters, int bpo, doubl
 
 }  // namespace
 
-// y: (N,) -> (T, n_octaves * bpo) complex64.
-MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtConfig& c, CqtInfo* info) {
+namespace {
+
+// The CQT of y, each value handed to store(t, k, re, im) once (bin k of frame t, the complex64
+// components after the sqrt(length) scaling, as cqt() returns them). Octave i's responses go
+// straight to their bins; frames are cut to the shortest octave (librosa __trim_stack).
+// Returns the number of frames; size(frames, n_bins) is called before the first store.
+template <class Size, class Store>
+void cqt_impl(std::span<const float> y_in, double sr_in, double tuning, const CqtConfig& c, CqtInfo* info,
+              Size&& size, Store&& store) {
   const int bpo = c.bins_per_octave;
   const int n_bins = c.n_octaves * bpo;
   const int n_filters = std::min(bpo, n_bins);
@@ -309,21 +365,23 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
     M2C_CHECK(c.res_type == "kaiser_fast", "cqt: unsupported res_type '", c.res_type, "'");
   }
   M2C_CHECK(!y_in.empty(), "cqt: empty signal");
-  std::vector<float> y(y_in.begin(), y_in.end());
   int hop = c.hop_length;
   // __early_downsample (kaiser_fast).
   int ds1 = std::max(0, static_cast<int>(std::ceil(std::log2(kBwFastest * nyquist / filter_cutoff)) - 1) - 1);
   int ds2 = std::max(0, num_two_factors(hop) - c.n_octaves + 1);
   const int ds = std::min(ds1, ds2);
+  UninitVector<float> y_ds;
+  std::span<const float> cur = y_in;  // the signal of the current octave (no copy of the input)
   if (ds > 0) {
     const int factor = 1 << ds;
     hop /= factor;
-    M2C_CHECK(static_cast<int64_t>(y.size()) >= factor, "cqt: signal of ", y.size(),
+    M2C_CHECK(static_cast<int64_t>(y_in.size()) >= factor, "cqt: signal of ", y_in.size(),
               " samples is too short for early downsampling by ", factor);
     const double new_sr = sr / factor;
-    y = librosa_resample(y, sr, new_sr, true);
-    if (!c.scale) for (float& v : y) v *= static_cast<float>(std::sqrt(static_cast<double>(factor)));
+    librosa_resample_into(y_in, sr, new_sr, true, y_ds);
+    if (!c.scale) for (float& v : y_ds) v *= static_cast<float>(std::sqrt(static_cast<double>(factor)));
     sr = new_sr;
+    cur = y_ds;
   }
   M2C_CHECK(num_two_factors(hop) >= c.n_octaves - 1, "cqt: hop_length ", c.hop_length, " has fewer than ",
             c.n_octaves - 1, " factors of 2 needed by ", c.n_octaves, " octaves");
@@ -334,42 +392,70 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
     info->early_downsample_count = ds;
     info->octaves.clear();
   }
+  // Octave i's filters are octave 0's: sr and fmin are both divided by 2^i (exact in binary), so
+  // every length q sr/f and phase (2 pi n f)/sr, hence the whole basis, has the same bits. librosa
+  // rebuilds it per octave; here it is built once per distinct set of parameters (the tuning
+  // enters through fmin_t) and shared.
+  static detail::SetupCache<std::tuple<double, double, int, int, double, double>, SparseBasis> cache(16);
+  const std::shared_ptr<const SparseBasis> base =
+      cache.get(std::make_tuple(sr, fmin_t, n_filters, bpo, c.filter_scale, c.sparsity),
+                [&] { return cqt_filter_fft(sr, fmin_t, n_filters, bpo, c.filter_scale, c.sparsity); });
   StftConfig sc;
   sc.window = "ones";
   sc.center = true;
   sc.pad_mode = c.pad_mode;
-  std::vector<MatCF> resp;
-  SparseBasis base;
-  std::vector<float> my_y = y;
+  sc.n_fft = base->n_fft;
+  sc.win_length = base->n_fft;
+  // Frames of every octave (len_i = ceil(len_{i-1} / 2), hop_i = hop / 2^i) -> the shortest.
+  int64_t frames = 0;
+  {
+    int64_t len = static_cast<int64_t>(cur.size());
+    for (int i = 0; i < c.n_octaves; ++i) {
+      if (i > 0) {
+        M2C_CHECK(len >= 2, "cqt: signal too short for octave ", i);
+        len = (len + 1) / 2;
+      }
+      sc.hop_length = hop >> i;
+      const int64_t f = stft_frames(len, sc);
+      frames = i == 0 ? f : std::min(frames, f);
+    }
+  }
+  // Per (re, im) component the divisor sqrt(filter length) of its bin (1 when not scaling).
+  std::vector<double> len2(static_cast<size_t>(2 * n_bins), 1.0);
+  if (c.scale) {
+    for (int k = 0; k < n_bins; ++k) {
+      const double f = fmin * std::pow(2.0, static_cast<double>(k) / bpo);
+      len2[2 * k] = len2[2 * k + 1] = std::sqrt(q * sr / f);
+    }
+  }
+  size(frames, n_bins);
+  UninitVector<float> my_y, next_y;  // octave signals, written in full by the resampler
+  HalvingScratch halving;
   double my_sr = sr;
   int my_hop = hop;
+  const int nnz = static_cast<int>(base->val.size());
+  std::vector<float> vr(static_cast<size_t>(nnz)), vi(static_cast<size_t>(nnz));
   for (int i = 0; i < c.n_octaves; ++i) {
     if (i > 0) {
-      M2C_CHECK(my_y.size() >= 2, "cqt: signal too short for octave ", i);
-      my_y = librosa_resample(my_y, 2.0, 1.0, true);
+      librosa_resample_into(cur, 2.0, 1.0, true, next_y, &halving);
+      std::swap(my_y, next_y);  // next_y keeps the previous buffer for reuse (cur pointed into it)
+      cur = my_y;
       my_sr /= 2.0;
       my_hop /= 2;
     }
-    // Octave i's filters are octave 0's: sr and fmin are both divided by 2^i (exact in binary), so
-    // every length q sr/f and phase (2 pi n f)/sr, hence the whole basis, has the same bits. librosa
-    // rebuilds it per octave; here it is built once per call.
-    if (i == 0) base = cqt_filter_fft(my_sr, fmin_t, n_filters, bpo, c.filter_scale, c.sparsity);
-    SparseBasis basis = base;
     const float bs = static_cast<float>(std::sqrt(sr / my_sr));
-    for (ComplexF& v : basis.val) v = ComplexF(v.real() * bs, v.imag() * bs);
-    sc.n_fft = basis.n_fft;
-    sc.win_length = basis.n_fft;
-    sc.hop_length = my_hop;
-    // STFT frame (complex64 values, as stft() stores them) times the sparse basis, fused per frame.
-    const int nnz = static_cast<int>(basis.val.size());
-    std::vector<float> vr(static_cast<size_t>(nnz)), vi(static_cast<size_t>(nnz));
-    for (int j = 0; j < nnz; ++j) {
-      vr[j] = basis.val[j].real();
-      vi[j] = basis.val[j].imag();
+    for (int j = 0; j < nnz; ++j) {  // complex64 basis value times a float32 scale, per component
+      vr[j] = base->val[j].real() * bs;
+      vi[j] = base->val[j].imag() * bs;
     }
-    const int bins = basis.n_fft / 2 + 1;
-    MatCF r(stft_frames(static_cast<int64_t>(my_y.size()), sc), n_filters);
-    detail::stft_for_each_frame(my_y, sc, [&](int64_t t, const std::complex<double>* f) {
+    sc.hop_length = my_hop;
+    const int bins = base->n_fft / 2 + 1;
+    const int b0 = n_bins - bpo * (i + 1);  // __trim_stack: octave i fills bins [b0, b0 + bpo)
+    // STFT frame (complex64 values, as stft() stores them) times the sparse basis, fused per frame.
+    // (A version with 16 frames in SIMD lanes was slower: the per-frame transposition costs more
+    // than the latency it hides.)
+    detail::stft_for_each_frame(cur, sc, [&](int64_t t, const std::complex<double>* f) {
+      if (t >= frames) return;
       thread_local std::vector<float> xr, xi;
       xr.resize(static_cast<size_t>(bins));
       xi.resize(static_cast<size_t>(bins));
@@ -378,9 +464,8 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
         xr[k] = static_cast<float>(fd[2 * k]);
         xi[k] = static_cast<float>(fd[2 * k + 1]);
       }
-      const int* col = basis.col.data();
-      const int* ptr = basis.ptr.data();
-      ComplexF* o = r.row(t);
+      const int* col = base->col.data();
+      const int* ptr = base->ptr.data();
       for (int b = 0; b < n_filters; ++b) {
         float ar = 0.0f, ai = 0.0f;  // complex64 accumulation in column order (scipy csr)
         for (int jj = ptr[b]; jj < ptr[b + 1]; ++jj) {
@@ -390,7 +475,13 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
           ar += pr;
           ai += pi;
         }
-        o[b] = ComplexF(ar, ai);
+        const int k = b0 + b;
+        if (c.scale) {  // float32(component / len) in double, as numpy's complex64 / float64
+          store(t, k, static_cast<float>(static_cast<double>(ar) / len2[2 * k]),
+                static_cast<float>(static_cast<double>(ai) / len2[2 * k + 1]));
+        } else {
+          store(t, k, ar, ai);
+        }
       }
     });
     if (info) {
@@ -398,36 +489,34 @@ MatCF cqt(std::span<const float> y_in, double sr_in, double tuning, const CqtCon
       oi.sr = my_sr;
       oi.fmin_hz = fmin_t * std::pow(2.0, -i);
       oi.hop_length = my_hop;
-      oi.n_fft = basis.n_fft;
-      oi.nnz = static_cast<int>(basis.val.size());
-      oi.n_samples = static_cast<int64_t>(my_y.size());
+      oi.n_fft = base->n_fft;
+      oi.nnz = nnz;
+      oi.n_samples = static_cast<int64_t>(cur.size());
       info->octaves.push_back(oi);
     }
-    resp.push_back(std::move(r));
   }
-  // __trim_stack: octave i fills bins [n_bins - bpo (i+1), n_bins - bpo i), frames cut to the shortest.
-  int64_t frames = resp[0].rows;
-  for (const auto& r : resp) frames = std::min(frames, r.rows);
-  // Per (re, im) component the divisor sqrt(filter length) of its bin (1 when not scaling).
-  std::vector<double> len2(static_cast<size_t>(2 * n_bins), 1.0);
-  if (c.scale) {
-    for (int k = 0; k < n_bins; ++k) {
-      const double f = fmin * std::pow(2.0, static_cast<double>(k) / bpo);
-      len2[2 * k] = len2[2 * k + 1] = std::sqrt(q * sr / f);
-    }
-  }
-  MatCF out(frames, n_bins);
-  M2C_PARALLEL_FOR
-  for (int64_t t = 0; t < frames; ++t) {
-    for (int i = 0; i < c.n_octaves; ++i) {
-      const int b0 = n_bins - bpo * (i + 1);
-      for (int b = 0; b < n_filters; ++b) out(t, b0 + b) = resp[i](t, b);
-    }
-    if (c.scale) {  // float32(component / len) in double, as numpy's complex64 / float64
-      float* o = reinterpret_cast<float*>(out.row(t));
-      for (int j = 0; j < 2 * n_bins; ++j) o[j] = static_cast<float>(static_cast<double>(o[j]) / len2[j]);
-    }
-  }
+}
+
+}  // namespace
+
+// y: (N,) -> (T, n_octaves * bpo) complex64.
+MatCF cqt(std::span<const float> y, double sr, double tuning, const CqtConfig& c, CqtInfo* info) {
+  MatCF out;
+  cqt_impl(
+      y, sr, tuning, c, info, [&](int64_t rows, int64_t cols) { out = MatCF(rows, cols); },
+      [&](int64_t t, int k, float re, float im) { out(t, k) = ComplexF(re, im); });
+  return out;
+}
+
+// y: (N,) -> (T, n_bins) float32 = magnitude(cqt(y, ...), 1) without the complex matrix.
+MatF cqt_magnitude(std::span<const float> y, double sr, double tuning, const CqtConfig& c, CqtInfo* info) {
+  MatF out;
+  cqt_impl(
+      y, sr, tuning, c, info, [&](int64_t rows, int64_t cols) { out = MatF(rows, cols, Uninit{}); },
+      [&](int64_t t, int k, float re, float im) {
+        const double dr = re, di = im;  // magnitude(): a double sqrt rounded once
+        out(t, k) = static_cast<float>(std::sqrt(dr * dr + di * di));
+      });
   return out;
 }
 

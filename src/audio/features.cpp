@@ -3,9 +3,11 @@
 
 #include "m2c/audio/features.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
 
 namespace m2c::audio {
 
@@ -46,24 +48,53 @@ std::vector<float> Features::concat() const {
   return out;
 }
 
+bool streams_stft(int64_t n_samples, const FeatureConfig& c) {
+  constexpr int64_t kStreamStftBytes = int64_t{16} << 20;  // D of about 2000 frames at n_fft 2048
+  const int64_t frames = stft_frames(n_samples, c.stft), bins = c.stft.n_fft / 2 + 1;
+  return frames * bins * static_cast<int64_t>(sizeof(ComplexF)) > kStreamStftBytes;
+}
+
 Features extract_features(std::span<const float> y, const FeatureConfig& c) {
   const int64_t n = static_cast<int64_t>(y.size());
   if (n < c.stft.n_fft)
     throw Error(str_cat("audio of ", n, " samples is shorter than one frame (n_fft ", c.stft.n_fft, " samples at ",
                         c.sr, " Hz)"));
-  for (int64_t i = 0; i < n; ++i)
-    if (!std::isfinite(y[i])) throw Error(str_cat("audio has a non-finite sample at index ", i));
+  {  // fixed chunks checked in parallel; the first bad chunk is then scanned for the first index
+    constexpr int64_t kChunk = 65536;
+    const int64_t n_chunks = (n + kChunk - 1) / kChunk;
+    std::vector<char> bad(static_cast<size_t>(n_chunks), 0);
+    M2C_PARALLEL_FOR
+    for (int64_t ci = 0; ci < n_chunks; ++ci) {
+      bool ok = true;
+      for (int64_t i = ci * kChunk; i < std::min(n, (ci + 1) * kChunk); ++i) ok = ok & std::isfinite(y[i]);
+      bad[ci] = !ok;
+    }
+    for (int64_t ci = 0; ci < n_chunks; ++ci)
+      if (bad[ci])
+        for (int64_t i = ci * kChunk; i < std::min(n, (ci + 1) * kChunk); ++i)
+          if (!std::isfinite(y[i])) throw Error(str_cat("audio has a non-finite sample at index ", i));
+  }
   Features f;
   f.sr = c.sr;
-  // MFCC branch: mel power spectrogram of y, dB (ref = max), DCT, delta.
-  const MatCF d = stft(y, c.stft);
-  f.n_frames = d.rows;
-  f.melspec = apply_filterbank_power(mel_filterbank(c.sr, c.stft.n_fft, c.mel), d);
+  // The mel power spectrogram of y and HPSS of y share one STFT. For long inputs it is never stored
+  // (hpss_with_melspec computes it tile by tile); short ones keep D (fewer transforms). Both
+  // routes give the same bits, so the threshold is only a speed choice.
+  const std::shared_ptr<const Filterbank> fb = cached_mel_filterbank(c.sr, c.stft.n_fft, c.mel);
+  HpssSignals hp;
+  if (streams_stft(n, c)) {
+    HpssMel hm = hpss_with_melspec(y, c.stft, c.hpss, *fb);
+    f.melspec = std::move(hm.melspec);
+    hp = std::move(hm.signals);
+  } else {
+    const MatCF d = stft(y, c.stft);
+    f.melspec = apply_filterbank_power(*fb, d);
+    hp = hpss(y, c.stft, c.hpss, &d);
+  }
+  f.n_frames = f.melspec.rows;
+  // MFCC branch: dB (ref = max), DCT, delta.
   f.melspec_db = power_to_db(f.melspec, c.db, &f.melspec_ref_max);
   f.mfcc = mfcc(f.melspec_db, c.mfcc);
   f.mfcc_delta = delta(f.mfcc, c.delta);
-  // HPSS of y (reusing its STFT).
-  HpssSignals hp = hpss(y, c.stft, c.hpss, &d);
   f.y_harmonic = std::move(hp.harmonic);
   f.y_percussive = std::move(hp.percussive);
   // Chroma of y_h: tuning (piptrack on |STFT(y_h)|), CQT, chroma.
@@ -72,7 +103,7 @@ Features extract_features(std::span<const float> y, const FeatureConfig& c) {
   } else {
     f.tuning = c.tuning;
   }
-  f.cqt_mag = magnitude(cqt(f.y_harmonic, c.sr, f.tuning, c.cqt, &f.cqt_info), 1.0);
+  f.cqt_mag = cqt_magnitude(f.y_harmonic, c.sr, f.tuning, c.cqt, &f.cqt_info);
   M2C_CHECK(f.cqt_mag.rows == f.n_frames, "features: CQT has ", f.cqt_mag.rows, " frames, STFT ", f.n_frames,
             " (hop_length of stft and cqt must match)");
   f.chroma = chroma_from_cqt(f.cqt_mag, c.cqt.bins_per_octave, c.cqt.fmin, c.chroma);

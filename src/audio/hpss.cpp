@@ -382,6 +382,108 @@ HpssSpectra hpss_spectra(const MatCF& d, const HpssConfig& c) {
   return out;
 }
 
+namespace {
+
+// fill(f) of the inverse STFT for one frame from its complex64 row dv and the harmonic (hv) and
+// percussive (pv) medians and magnitude (mv) of that frame.
+inline void fill_frame(const MaskParams& q, int64_t bins, const float* dv, const float* hv, const float* pv,
+                       const float* mv, std::complex<double>* const* f) {
+  int64_t k = 0;
+#ifdef __AVX512F__
+  if (q.square && q.split_zeros) {
+    masked_bins16(bins, hv, pv, mv, dv, reinterpret_cast<double*>(f[0]), reinterpret_cast<double*>(f[1]));
+    k = bins - bins % 16;
+  }
+#endif
+  for (; k < bins; ++k) {
+    float hr, hi, pr, pi;
+    masked_bin(q, hv[k], pv[k], mv[k], dv[2 * k], dv[2 * k + 1], &hr, &hi, &pr, &pi);
+    f[0][k] = std::complex<double>(hr, hi);
+    f[1][k] = std::complex<double>(pr, pi);
+  }
+}
+
+void check_hpss(int64_t bins, const StftConfig& sc, const HpssConfig& c) {
+  M2C_CHECK(bins == sc.n_fft / 2 + 1, "hpss: got ", bins, " bins, n_fft ", sc.n_fft, " needs ", sc.n_fft / 2 + 1);
+  M2C_CHECK(c.kernel_harmonic >= 1 && c.kernel_harmonic % 2 == 1 && c.kernel_percussive >= 1 &&
+                c.kernel_percussive % 2 == 1,
+            "hpss: kernel sizes must be odd and >= 1, got ", c.kernel_harmonic, " and ", c.kernel_percussive);
+}
+
+#ifdef __AVX512F__
+bool can_tile(const HpssConfig& c, int64_t bins) {
+  return c.kernel_harmonic <= kMaxVerticalWindow && c.kernel_percussive <= kMaxVerticalWindow &&
+         bins * 16 < (int64_t{1} << 31);
+}
+
+// The tiled HPSS: each inverse-STFT segment (seg_hops hops) gets the complex64 rows of its frames
+// and |D| of those plus kernel_harmonic/2 reflected frames on each side, then both medians of its
+// frames, in this thread's cache-sized buffers. The rows come from `d` when given; otherwise each
+// segment computes them as stft(y, sc) does (frames near a segment edge are transformed by both
+// segments), so no (T, bins) array is made at all. When `mel` is given, each segment also writes
+// the mel rows (filterbank fb of |D|^2, apply_filterbank_power's bits) of the frames it owns:
+// frames t with t hop in its output range, the last segment also owning the frames past the end.
+HpssSignals hpss_tiled(std::span<const float> y, const StftConfig& sc, const HpssConfig& c, const MatCF* d,
+                       int64_t seg_hops, const Filterbank* fb, MatF* mel) {
+  const MaskParams q = mask_params(c);
+  const int64_t bins = sc.n_fft / 2 + 1;
+  const int64_t T = d ? d->rows : stft_frames(static_cast<int64_t>(y.size()), sc);
+  const int h = c.kernel_harmonic / 2;
+  const std::shared_ptr<const std::vector<double>> wp = detail::stft_window(sc);
+  // One tile per thread (block-scope thread_local: both lambdas below see this thread's).
+  thread_local std::vector<float> tile_mag, tile_harm, tile_perc;  // (rows + 2h, bins), (rows, bins) x 2
+  thread_local std::vector<ComplexF> tile_d, halo_row;               // (rows, bins), (bins,)
+  thread_local int64_t tile_t0 = 0;
+  auto prepare = [&](int64_t si, int64_t n_segs, int64_t t0, int64_t t1) {
+    tile_t0 = t0;
+    const int64_t rows = std::max<int64_t>(0, t1 - t0);
+    tile_mag.resize(static_cast<size_t>((rows + 2 * h) * bins));
+    tile_harm.resize(static_cast<size_t>(rows * bins));
+    tile_perc.resize(static_cast<size_t>(rows * bins));
+    if (!d) {
+      tile_d.resize(static_cast<size_t>(rows * bins));
+      halo_row.resize(static_cast<size_t>(bins));
+    }
+    for (int64_t i = -h; i < rows + h; ++i) {
+      const int64_t fi = scipy_reflect(t0 + i, T);
+      const ComplexF* row;
+      if (d) {
+        row = d->row(fi);
+      } else {  // stft(): the double rfft of the windowed frame, stored as complex64
+        ComplexF* dst = (i >= 0 && i < rows) ? tile_d.data() + i * bins : halo_row.data();
+        RealFft& fft = thread_real_fft(sc.n_fft);
+        detail::stft_load_frame(y, sc, wp->data(), fi, fft.time());
+        fft.forward();
+        detail::round_bins_c64(reinterpret_cast<const double*>(fft.freq()), bins, reinterpret_cast<float*>(dst));
+        row = dst;
+      }
+      // |D| as magnitude(d, 1) computes it
+      detail::abs_c64(reinterpret_cast<const float*>(row), bins, tile_mag.data() + (i + h) * bins);
+    }
+    if (rows == 0) return;
+    median_cols_tile(tile_mag.data(), rows, bins, c.kernel_harmonic, tile_harm.data());
+    median_rows_block(tile_mag.data() + h * bins, rows, bins, c.kernel_percussive, tile_perc.data());
+    if (mel) {
+      const int64_t own0 = std::max(t0, si * seg_hops);
+      const int64_t own1 = std::min(t1, si + 1 == n_segs ? T : (si + 1) * seg_hops);
+      if (own1 > own0)
+        detail::filterbank_power_from_magnitude(*fb, tile_mag.data() + (own0 - t0 + h) * bins, own1 - own0, bins,
+                                                mel->row(own0));
+    }
+  };
+  auto fill = [&](int64_t t, std::complex<double>* const* f) {
+    const int64_t r = t - tile_t0;
+    const float* dv = reinterpret_cast<const float*>(d ? d->row(t) : tile_d.data() + r * bins);
+    fill_frame(q, bins, dv, tile_harm.data() + r * bins, tile_perc.data() + r * bins,
+               tile_mag.data() + (r + h) * bins, f);
+  };
+  auto sig = detail::istft_multi_segmented<2>(T, sc, static_cast<int64_t>(y.size()), seg_hops, prepare, fill);
+  return HpssSignals{std::move(sig[0]), std::move(sig[1])};
+}
+#endif
+
+}  // namespace
+
 // The masks are applied frame by frame inside the inverse STFT (no masked spectrogram is stored);
 // the values are those of hpss_spectra + istft.
 HpssSignals hpss(std::span<const float> y, const StftConfig& sc, const HpssConfig& c, const MatCF* d) {
@@ -392,71 +494,42 @@ HpssSignals hpss(std::span<const float> y, const StftConfig& sc, const HpssConfi
   }
   const MaskParams q = mask_params(c);
   const int64_t bins = d->cols, T = d->rows;
-  M2C_CHECK(bins == sc.n_fft / 2 + 1, "hpss: got ", bins, " bins, n_fft ", sc.n_fft, " needs ", sc.n_fft / 2 + 1);
-  M2C_CHECK(c.kernel_harmonic >= 1 && c.kernel_harmonic % 2 == 1 && c.kernel_percussive >= 1 &&
-                c.kernel_percussive % 2 == 1,
-            "hpss: kernel sizes must be odd and >= 1, got ", c.kernel_harmonic, " and ", c.kernel_percussive);
-  // fill(t, f) from the rows of |D|, the harmonic and the percussive medians of frame t.
-  auto fill_frame = [&](int64_t t, const float* hv, const float* pv, const float* mv, std::complex<double>* const* f) {
-    const float* dv = reinterpret_cast<const float*>(d->row(t));
-    int64_t k = 0;
+  check_hpss(bins, sc, c);
 #ifdef __AVX512F__
-    if (q.square && q.split_zeros) {
-      masked_bins16(bins, hv, pv, mv, dv, reinterpret_cast<double*>(f[0]), reinterpret_cast<double*>(f[1]));
-      k = bins - bins % 16;
-    }
-#endif
-    for (; k < bins; ++k) {
-      float hr, hi, pr, pi;
-      masked_bin(q, hv[k], pv[k], mv[k], dv[2 * k], dv[2 * k + 1], &hr, &hi, &pr, &pi);
-      f[0][k] = std::complex<double>(hr, hi);
-      f[1][k] = std::complex<double>(pr, pi);
-    }
-  };
-#ifdef __AVX512F__
-  if (c.kernel_harmonic <= kMaxVerticalWindow && c.kernel_percussive <= kMaxVerticalWindow &&
-      bins * 16 < (int64_t{1} << 31)) {
-    // Tiled: each inverse-STFT segment computes |D| for its frames plus kernel_harmonic/2 reflected
-    // frames on each side, then both medians of its frames, in this thread's cache-sized buffers.
-    // No T x bins array besides D is made.
-    const int h = c.kernel_harmonic / 2;
-    // One tile per thread (block-scope thread_local: both lambdas below see this thread's).
-    thread_local std::vector<float> tile_mag, tile_harm, tile_perc;  // (rows + 2h, bins), (rows, bins) x 2
-    thread_local int64_t tile_t0 = 0;
-    auto prepare = [&](int64_t t0, int64_t t1) {
-      tile_t0 = t0;
-      const int64_t rows = std::max<int64_t>(0, t1 - t0);
-      tile_mag.resize(static_cast<size_t>((rows + 2 * h) * bins));
-      tile_harm.resize(static_cast<size_t>(rows * bins));
-      tile_perc.resize(static_cast<size_t>(rows * bins));
-      for (int64_t i = -h; i < rows + h; ++i) {  // |D| as magnitude(d, 1) computes it
-        const float* dv = reinterpret_cast<const float*>(d->row(scipy_reflect(t0 + i, T)));
-        float* o = tile_mag.data() + (i + h) * bins;
-        for (int64_t k = 0; k < bins; ++k) {
-          const double re = dv[2 * k], im = dv[2 * k + 1];
-          o[k] = static_cast<float>(std::sqrt(re * re + im * im));
-        }
-      }
-      if (rows == 0) return;
-      median_cols_tile(tile_mag.data(), rows, bins, c.kernel_harmonic, tile_harm.data());
-      median_rows_block(tile_mag.data() + h * bins, rows, bins, c.kernel_percussive, tile_perc.data());
-    };
-    auto fill = [&](int64_t t, std::complex<double>* const* f) {
-      const int64_t r = t - tile_t0;
-      fill_frame(t, tile_harm.data() + r * bins, tile_perc.data() + r * bins, tile_mag.data() + (r + h) * bins, f);
-    };
-    auto sig = detail::istft_multi_segmented<2>(T, sc, static_cast<int64_t>(y.size()), 64, prepare, fill);
-    return HpssSignals{std::move(sig[0]), std::move(sig[1])};
-  }
+  // Segments of 64 hops; short inputs get about 4 (balanced on 2 threads: each segment also
+  // recomputes a few frames at its edges). The bits do not depend on the segment length.
+  if (can_tile(c, bins)) return hpss_tiled(y, sc, c, d, std::clamp<int64_t>((T + 3) / 4, 16, 64), nullptr, nullptr);
 #endif
   const MatF s = magnitude(*d, 1.0);
   const MatF harm = median_filter_cols(s, c.kernel_harmonic);
   const MatF perc = median_filter_rows(s, c.kernel_percussive);
   auto sig = detail::istft_multi<2>(T, sc, static_cast<int64_t>(y.size()),
                                     [&](int64_t t, std::complex<double>* const* f) {
-                                      fill_frame(t, harm.row(t), perc.row(t), s.row(t), f);
+                                      fill_frame(q, bins, reinterpret_cast<const float*>(d->row(t)), harm.row(t),
+                                                 perc.row(t), s.row(t), f);
                                     });
   return HpssSignals{std::move(sig[0]), std::move(sig[1])};
+}
+
+HpssMel hpss_with_melspec(std::span<const float> y, const StftConfig& sc, const HpssConfig& c,
+                          const Filterbank& fb) {
+  detail::check_stft_config(sc);
+  const int64_t bins = sc.n_fft / 2 + 1;
+  check_hpss(bins, sc, c);
+  M2C_CHECK(fb.fb.cols == bins, "apply_filterbank: filterbank has ", fb.fb.cols, " bins, spectrogram ", bins);
+  M2C_CHECK(!y.empty(), "stft: empty signal");
+  HpssMel r;
+#ifdef __AVX512F__
+  if (can_tile(c, bins)) {
+    r.melspec = MatF(stft_frames(static_cast<int64_t>(y.size()), sc), fb.fb.rows, Uninit{});  // every row written once
+    r.signals = hpss_tiled(y, sc, c, nullptr, 128, &fb, &r.melspec);
+    return r;
+  }
+#endif
+  const MatCF d = stft(y, sc);
+  r.melspec = apply_filterbank_power(fb, d);
+  r.signals = hpss(y, sc, c, &d);
+  return r;
 }
 
 }  // namespace m2c::audio

@@ -6,6 +6,9 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#ifdef __AVX512F__
+#include <immintrin.h>
+#endif
 
 #include "m2c/audio/spectral.h"
 #include "m2c/base/error.h"
@@ -22,10 +25,38 @@ struct PeakPicker {
   double fmin, fmax, sr;
   int n_fft;
   float thr, tiny;
+  int64_t k_lo = 0, k_hi = 0;  // bins with fmin <= freq < fmax (contiguous: freqs increase)
 
   PeakPicker(int64_t K, double sr_, int n_fft_, const PiptrackConfig& c)
       : freqs(linspace(0.0, sr_ / 2, K)), fmin(std::max(c.fmin, 0.0)), fmax(std::min(c.fmax, sr_ / 2)), sr(sr_),
-        n_fft(n_fft_), thr(static_cast<float>(c.threshold)), tiny(std::numeric_limits<float>::min()) {}
+        n_fft(n_fft_), thr(static_cast<float>(c.threshold)), tiny(std::numeric_limits<float>::min()) {
+    k_lo = K;
+    for (int64_t k = 0; k < K; ++k)
+      if (fmin <= freqs[k] && freqs[k] < fmax) {
+        if (k_lo == K) k_lo = k;
+        k_hi = k + 1;
+      }
+    if (k_lo == K) k_lo = k_hi = 0;
+    for (int64_t k = k_lo; k < k_hi; ++k)
+      M2C_CHECK(fmin <= freqs[k] && freqs[k] < fmax, "piptrack: frequency range is not contiguous");
+  }
+
+  // Bin k (in range) of x / masked: a peak of masked is appended to out (librosa's piptrack).
+  void peak(const float* x, const float* masked, int64_t k, int64_t K, Pitches& out) const {
+    const float left = masked[k > 0 ? k - 1 : 0], right = masked[k + 1 < K ? k + 1 : K - 1];
+    if (!(masked[k] > left && masked[k] >= right)) return;
+    float avg = 0.0f, shift = 0.0f;
+    if (k >= 1 && k + 1 < K) {
+      avg = 0.5f * (x[k + 1] - x[k - 1]);
+      float den = 2.0f * x[k] - x[k + 1] - x[k - 1];
+      den = den + (std::abs(den) < tiny ? 1.0f : 0.0f);
+      shift = avg / den;
+    }
+    const float pitch = static_cast<float>((static_cast<double>(k) + shift) * sr / n_fft);
+    const float dskew = 0.5f * avg * shift;
+    out.freq.push_back(pitch);
+    out.mag.push_back(x[k] + dskew);
+  }
 
   void frame(const float* x, int64_t K, std::vector<float>& masked, Pitches& out) const {
     masked.resize(static_cast<size_t>(K));
@@ -33,22 +64,24 @@ struct PeakPicker {
     for (int64_t k = 0; k < K; ++k) mx = std::max(mx, x[k]);
     const float ref = thr * mx;
     for (int64_t k = 0; k < K; ++k) masked[k] = x[k] > ref ? x[k] : 0.0f;
-    for (int64_t k = 0; k < K; ++k) {
-      if (!(fmin <= freqs[k] && freqs[k] < fmax)) continue;
-      const float left = masked[k > 0 ? k - 1 : 0], right = masked[k + 1 < K ? k + 1 : K - 1];
-      if (!(masked[k] > left && masked[k] >= right)) continue;
-      float avg = 0.0f, shift = 0.0f;
-      if (k >= 1 && k + 1 < K) {
-        avg = 0.5f * (x[k + 1] - x[k - 1]);
-        float den = 2.0f * x[k] - x[k + 1] - x[k - 1];
-        den = den + (std::abs(den) < tiny ? 1.0f : 0.0f);
-        shift = avg / den;
+    const float* m = masked.data();
+    // Interior bins [a, b) (both neighbours present) are screened 16 at a time; the candidates
+    // (masked[k] > left and >= right) are then visited in increasing k, as the scalar loop does.
+    const int64_t a = std::max<int64_t>(k_lo, 1);
+    int64_t k = k_lo;
+    for (; k < std::min(a, k_hi); ++k) peak(x, m, k, K, out);
+#ifdef __AVX512F__
+    const int64_t b = std::min<int64_t>(k_hi, K - 1);
+    for (; k + 16 <= b; k += 16) {
+      const __m512 c = _mm512_loadu_ps(m + k), l = _mm512_loadu_ps(m + k - 1), r = _mm512_loadu_ps(m + k + 1);
+      unsigned bits = _mm512_cmp_ps_mask(c, l, _CMP_GT_OQ) & _mm512_cmp_ps_mask(c, r, _CMP_GE_OQ);
+      while (bits) {
+        peak(x, m, k + __builtin_ctz(bits), K, out);
+        bits &= bits - 1;
       }
-      const float pitch = static_cast<float>((static_cast<double>(k) + shift) * sr / n_fft);
-      const float dskew = 0.5f * avg * shift;
-      out.freq.push_back(pitch);
-      out.mag.push_back(x[k] + dskew);
     }
+#endif
+    for (; k < k_hi; ++k) peak(x, m, k, K, out);
   }
 };
 
@@ -88,17 +121,24 @@ Pitches piptrack(const MatF& s, double sr, int n_fft, const PiptrackConfig& c) {
 Pitches stft_piptrack(std::span<const float> y, const StftConfig& sc, double sr, const PiptrackConfig& c) {
   const int64_t K = sc.n_fft / 2 + 1;
   const PeakPicker pick(K, sr, sc.n_fft, c);
-  std::vector<Pitches> parts(static_cast<size_t>(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), sc)));
-  detail::stft_for_each_frame(y, sc, [&](int64_t t, const std::complex<double>* f) {
-    thread_local std::vector<float> mag, masked;
-    mag.resize(static_cast<size_t>(K));
-    const double* fd = reinterpret_cast<const double*>(f);
-    for (int64_t k = 0; k < K; ++k) {  // stft_magnitude's values
-      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
-      mag[k] = static_cast<float>(std::sqrt(re * re + im * im));
-    }
-    pick.frame(mag.data(), K, masked, parts[t]);
-  });
+  // Frames in fixed blocks of 64 (in order within a block), peaks concatenated in frame order.
+  constexpr int64_t kBlock = 64;
+  const int64_t frames = y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), sc);
+  std::vector<Pitches> parts(static_cast<size_t>((frames + kBlock - 1) / kBlock));
+  thread_local std::vector<float> mag, masked, row;
+  detail::stft_for_each_frame_blocked(
+      y, sc, kBlock,
+      [&](int64_t, int64_t) {
+        mag.resize(static_cast<size_t>(K));
+        row.resize(static_cast<size_t>(2 * K));
+      },
+      [&](int64_t t, int, const std::complex<double>* f) {
+        // stft_magnitude's values
+        detail::round_bins_c64(reinterpret_cast<const double*>(f), K, row.data());
+        detail::abs_c64(row.data(), K, mag.data());
+        pick.frame(mag.data(), K, masked, parts[t / kBlock]);
+      },
+      [](int64_t, int64_t) {});
   return concat_parts(parts);
 }
 

@@ -84,10 +84,10 @@ OnsetResult onset_strength(std::span<const float> y, double sr, const OnsetConfi
   M2C_CHECK(c.max_size == 1 && !c.detrend, "onset_strength: only max_size 1 without detrending");
   M2C_CHECK(c.aggregate == "median" || c.aggregate == "mean", "onset_strength: unsupported aggregate '",
             c.aggregate, "'");
-  const MatF fb = mel_filterbank(sr, c.stft.n_fft, c.mel);
+  const std::shared_ptr<const Filterbank> fb = cached_mel_filterbank(sr, c.stft.n_fft, c.mel);
   OnsetResult r;
   // (T, n_mels) power mel spectrogram in dB; the STFT and power spectrogram are not stored.
-  r.mel_db = power_to_db(pre ? apply_filterbank_power(fb, *pre) : stft_filterbank_power(y, c.stft, fb), c.db);
+  r.mel_db = power_to_db(pre ? apply_filterbank_power(*fb, *pre) : stft_filterbank_power(y, c.stft, *fb), c.db);
   const int64_t T = r.mel_db.rows, M = r.mel_db.cols;
   const int64_t lag = c.lag;
   const int64_t n_flux = std::max<int64_t>(0, T - lag);
@@ -184,7 +184,7 @@ class TempogramRows {
 // env: (T,) -> (T, win) float64.
 MatD tempogram(std::span<const float> env, const TempogramConfig& c) {
   const TempogramRows tr(env, c);
-  MatD out(tr.frames(), tr.win());
+  MatD out(tr.frames(), tr.win(), Uninit{});  // rows() writes every value
   tr.rows(0, tr.frames(), out.v.data());
   return out;
 }

@@ -7,8 +7,10 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <tuple>
 
 #include "m2c/audio/fft.h"
+#include "setup_cache.h"
 #include "stft_impl.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
@@ -69,12 +71,15 @@ void check_stft_config(const StftConfig& c) {
             c.pad_mode, "'");
 }
 
-std::vector<double> stft_window(const StftConfig& c) {
-  const std::vector<double> w = get_window(c.window, c.win_length);
-  std::vector<double> out(static_cast<size_t>(c.n_fft), 0.0);
-  const int lpad = (c.n_fft - c.win_length) / 2;
-  std::copy(w.begin(), w.end(), out.begin() + lpad);
-  return out;
+std::shared_ptr<const std::vector<double>> stft_window(const StftConfig& c) {
+  static SetupCache<std::tuple<std::string, int, int>, std::vector<double>> cache(16);
+  return cache.get(std::make_tuple(c.window, c.win_length, c.n_fft), [&] {
+    const std::vector<double> w = get_window(c.window, c.win_length);
+    std::vector<double> out(static_cast<size_t>(c.n_fft), 0.0);
+    const int lpad = (c.n_fft - c.win_length) / 2;
+    std::copy(w.begin(), w.end(), out.begin() + lpad);
+    return out;
+  });
 }
 
 }  // namespace detail
@@ -94,14 +99,14 @@ MatCF stft(std::span<const float> y, const StftConfig& c) {
 
 MatF magnitude(const MatCF& d, double power) {
   M2C_CHECK(power == 1.0 || power == 2.0, "magnitude: power must be 1 or 2, got ", power);
-  MatF out(d.rows, d.cols);
-  const size_t n = d.v.size();
+  MatF out(d.rows, d.cols, Uninit{});
+  // np.abs(complex64) -> float32: hypot, here as a double sqrt rounded once (vectorised).
   M2C_PARALLEL_FOR
-  for (int64_t i = 0; i < static_cast<int64_t>(n); ++i) {
-    // np.abs(complex64) -> float32: hypot, here as a double sqrt rounded once (vectorisable).
-    const double re = d.v[i].real(), im = d.v[i].imag();
-    const float m = static_cast<float>(std::sqrt(re * re + im * im));
-    out.v[i] = power == 2.0 ? m * m : m;
+  for (int64_t t = 0; t < d.rows; ++t) {
+    float* o = out.row(t);
+    detail::abs_c64(reinterpret_cast<const float*>(d.row(t)), d.cols, o);
+    if (power == 2.0)
+      for (int64_t k = 0; k < d.cols; ++k) o[k] = o[k] * o[k];
   }
   return out;
 }
@@ -111,17 +116,17 @@ MatF stft_magnitude(std::span<const float> y, const StftConfig& c, double power)
   M2C_CHECK(power == 1.0 || power == 2.0, "stft_magnitude: power must be 1 or 2, got ", power);
   detail::check_stft_config(c);
   const int64_t bins = c.n_fft / 2 + 1;
-  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), bins);
+  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), bins, Uninit{});
   const bool square = power == 2.0;
   detail::stft_for_each_frame(y, c, [&](int64_t t, const std::complex<double>* f) {
-    const double* fd = reinterpret_cast<const double*>(f);
+    thread_local std::vector<float> row;
+    row.resize(static_cast<size_t>(2 * bins));
     float* o = out.row(t);
-    for (int64_t k = 0; k < bins; ++k) {
-      // complex64 rounding as stft(), then magnitude()'s double hypot rounded once
-      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
-      const float m = static_cast<float>(std::sqrt(re * re + im * im));
-      o[k] = square ? m * m : m;
-    }
+    // complex64 rounding as stft(), then magnitude()'s double hypot rounded once
+    detail::round_bins_c64(reinterpret_cast<const double*>(f), bins, row.data());
+    detail::abs_c64(row.data(), bins, o);
+    if (square)
+      for (int64_t k = 0; k < bins; ++k) o[k] = o[k] * o[k];
   });
   return out;
 }
@@ -135,7 +140,7 @@ std::vector<float> istft(const MatCF& d, const StftConfig& c, int64_t length) {
     const ComplexF* r = d.row(t);
     for (int64_t k = 0; k < bins; ++k) f[0][k] = std::complex<double>(r[k].real(), r[k].imag());
   });
-  return std::move(out[0]);
+  return std::vector<float>(out[0].begin(), out[0].end());
 }
 
 double hz_to_mel(double hz, bool htk) {
@@ -186,6 +191,12 @@ MatF mel_filterbank(double sr, int n_fft, const MelConfig& c) {
   return fb;
 }
 
+std::shared_ptr<const Filterbank> cached_mel_filterbank(double sr, int n_fft, const MelConfig& c) {
+  static detail::SetupCache<std::tuple<double, int, int, double, double, bool, std::string>, Filterbank> cache(16);
+  return cache.get(std::make_tuple(sr, n_fft, c.n_mels, c.fmin, c.fmax, c.htk, c.norm),
+                   [&] { return Filterbank(mel_filterbank(sr, n_fft, c)); });
+}
+
 namespace {
 // Non-zero range [lo, hi) of each filter row, so the product skips the zeros.
 void filter_ranges(const MatF& fb, std::vector<int64_t>& lo, std::vector<int64_t>& hi) {
@@ -213,48 +224,96 @@ void apply_filters(const MatF& fb, const std::vector<int64_t>& lo, const std::ve
     out[m] = static_cast<float>(acc);
   }
 }
+
+// apply_filters on kLanes frames at once: xt (K, kLanes) holds bin k of frame l at xt[k kLanes + l];
+// frame l's outputs go to out + l * out_stride. Each (frame, filter) sum runs over k in the same
+// order as apply_filters (one independent double chain per lane), so the bits are the same.
+constexpr int kLanes = 8;
+void apply_filters_lanes(const Filterbank& b, const float* xt, int lanes, float* out, int64_t out_stride) {
+  const int64_t M = b.fb.rows;
+  for (int64_t m = 0; m < M; ++m) {
+    const float* f = b.fb.row(m);
+    double acc[kLanes] = {};
+    for (int64_t k = b.lo[m]; k < b.hi[m]; ++k) {
+      const double fk = f[k];
+      const float* x = xt + k * kLanes;
+      for (int l = 0; l < kLanes; ++l) acc[l] += fk * static_cast<double>(x[l]);
+    }
+    for (int l = 0; l < lanes; ++l) out[l * out_stride + m] = static_cast<float>(acc[l]);
+  }
+}
 }  // namespace
 
-// fb: (M, K), d: (T, K) complex64 -> (T, M) = apply_filterbank(fb, magnitude(d, 2)), fused per frame.
-MatF apply_filterbank_power(const MatF& fb, const MatCF& d) {
-  M2C_CHECK(fb.cols == d.cols, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", d.cols);
-  std::vector<int64_t> lo, hi;
-  filter_ranges(fb, lo, hi);
-  MatF out(d.rows, fb.rows);
-  M2C_PARALLEL_FOR
-  for (int64_t t = 0; t < d.rows; ++t) {
-    thread_local std::vector<float> x;
-    x.resize(static_cast<size_t>(d.cols));
-    const float* dv = reinterpret_cast<const float*>(d.row(t));
-    for (int64_t k = 0; k < d.cols; ++k) {
-      const double re = dv[2 * k], im = dv[2 * k + 1];
-      const float m = static_cast<float>(std::sqrt(re * re + im * im));
-      x[k] = m * m;
+Filterbank::Filterbank(MatF f) : fb(std::move(f)) { filter_ranges(fb, lo, hi); }
+
+namespace detail {
+void filterbank_power_from_magnitude(const Filterbank& b, const float* mag, int64_t rows, int64_t stride,
+                                     float* out) {
+  const int64_t K = b.fb.cols, M = b.fb.rows;
+  thread_local std::vector<float> xt;
+  xt.resize(static_cast<size_t>(K * kLanes));
+  for (int64_t r0 = 0; r0 < rows; r0 += kLanes) {
+    const int lanes = static_cast<int>(std::min<int64_t>(kLanes, rows - r0));
+    std::fill(xt.begin(), xt.end(), 0.0f);
+    for (int l = 0; l < lanes; ++l) {
+      const float* m = mag + (r0 + l) * stride;
+      for (int64_t k = 0; k < K; ++k) xt[k * kLanes + l] = m[k] * m[k];
     }
-    apply_filters(fb, lo, hi, x.data(), out.row(t));
+    apply_filters_lanes(b, xt.data(), lanes, out + r0 * M, M);
+  }
+}
+}  // namespace detail
+
+// fb: (M, K), d: (T, K) complex64 -> (T, M) = apply_filterbank(fb, magnitude(d, 2)), fused per frame.
+MatF apply_filterbank_power(const MatF& fb, const MatCF& d) { return apply_filterbank_power(Filterbank(fb), d); }
+
+MatF apply_filterbank_power(const Filterbank& b, const MatCF& d) {
+  M2C_CHECK(b.fb.cols == d.cols, "apply_filterbank: filterbank has ", b.fb.cols, " bins, spectrogram ", d.cols);
+  const int64_t K = d.cols, M = b.fb.rows;
+  MatF out(d.rows, M, Uninit{});
+  const int64_t blocks = (d.rows + kLanes - 1) / kLanes;
+  M2C_PARALLEL_FOR
+  for (int64_t bi = 0; bi < blocks; ++bi) {
+    thread_local std::vector<float> xt;
+    xt.assign(static_cast<size_t>(K * kLanes), 0.0f);
+    const int64_t t0 = bi * kLanes;
+    const int lanes = static_cast<int>(std::min<int64_t>(kLanes, d.rows - t0));
+    thread_local std::vector<float> mag;
+    mag.resize(static_cast<size_t>(K));
+    for (int l = 0; l < lanes; ++l) {
+      detail::abs_c64(reinterpret_cast<const float*>(d.row(t0 + l)), K, mag.data());
+      for (int64_t k = 0; k < K; ++k) xt[k * kLanes + l] = mag[k] * mag[k];
+    }
+    apply_filters_lanes(b, xt.data(), lanes, out.row(t0), M);
   }
   return out;
 }
 
 // y: (N,) -> (T, M) = apply_filterbank(fb, stft_magnitude(y, c, 2)), fused per frame.
 MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const MatF& fb) {
+  return stft_filterbank_power(y, c, Filterbank(fb));
+}
+
+MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const Filterbank& b) {
   detail::check_stft_config(c);
-  const int64_t bins = c.n_fft / 2 + 1;
-  M2C_CHECK(fb.cols == bins, "apply_filterbank: filterbank has ", fb.cols, " bins, spectrogram ", bins);
-  std::vector<int64_t> lo, hi;
-  filter_ranges(fb, lo, hi);
-  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), fb.rows);
-  detail::stft_for_each_frame(y, c, [&](int64_t t, const std::complex<double>* f) {
-    thread_local std::vector<float> x;
-    x.resize(static_cast<size_t>(bins));
-    const double* fd = reinterpret_cast<const double*>(f);
-    for (int64_t k = 0; k < bins; ++k) {
-      const double re = static_cast<float>(fd[2 * k]), im = static_cast<float>(fd[2 * k + 1]);
-      const float m = static_cast<float>(std::sqrt(re * re + im * im));
-      x[k] = m * m;
-    }
-    apply_filters(fb, lo, hi, x.data(), out.row(t));
-  });
+  const int64_t bins = c.n_fft / 2 + 1, M = b.fb.rows;
+  M2C_CHECK(b.fb.cols == bins, "apply_filterbank: filterbank has ", b.fb.cols, " bins, spectrogram ", bins);
+  MatF out(y.empty() ? 0 : stft_frames(static_cast<int64_t>(y.size()), c), M, Uninit{});
+  // Blocks of kLanes frames: each frame's power spectrum goes to lane l of this thread's block.
+  thread_local std::vector<float> xt, row, mag;
+  detail::stft_for_each_frame_blocked(
+      y, c, kLanes,
+      [&](int64_t, int64_t) {
+        xt.assign(static_cast<size_t>(bins * kLanes), 0.0f);
+        row.resize(static_cast<size_t>(2 * bins));
+        mag.resize(static_cast<size_t>(bins));
+      },
+      [&](int64_t, int l, const std::complex<double>* f) {
+        detail::round_bins_c64(reinterpret_cast<const double*>(f), bins, row.data());
+        detail::abs_c64(row.data(), bins, mag.data());
+        for (int64_t k = 0; k < bins; ++k) xt[k * kLanes + l] = mag[k] * mag[k];
+      },
+      [&](int64_t t0, int64_t t1) { apply_filters_lanes(b, xt.data(), static_cast<int>(t1 - t0), out.row(t0), M); });
   return out;
 }
 
@@ -284,13 +343,24 @@ MatF power_to_db(const MatF& s, const PowerToDbConfig& c, double* ref_used) {
   }
   if (ref_used) *ref_used = ref;
   const double ref_db = 10.0 * std::log10(std::max(c.amin, std::abs(ref)));
-  MatF out(s.rows, s.cols);
-  float top = -std::numeric_limits<float>::infinity();
-  for (size_t i = 0; i < s.v.size(); ++i) {
-    const float db = static_cast<float>(10.0 * std::log10(std::max(c.amin, static_cast<double>(s.v[i]))));
-    out.v[i] = static_cast<float>(static_cast<double>(db) - ref_db);
-    top = std::max(top, out.v[i]);
+  MatF out(s.rows, s.cols, Uninit{});
+  // Fixed chunks in parallel; the maximum is exact, so `top` does not depend on the split.
+  const int64_t n = static_cast<int64_t>(s.v.size());
+  constexpr int64_t kChunk = 16384;
+  const int64_t n_chunks = (n + kChunk - 1) / kChunk;
+  std::vector<float> chunk_top(static_cast<size_t>(n_chunks), -std::numeric_limits<float>::infinity());
+  M2C_PARALLEL_FOR
+  for (int64_t ci = 0; ci < n_chunks; ++ci) {
+    float top = -std::numeric_limits<float>::infinity();
+    for (int64_t i = ci * kChunk; i < std::min(n, (ci + 1) * kChunk); ++i) {
+      const float db = static_cast<float>(10.0 * std::log10(std::max(c.amin, static_cast<double>(s.v[i]))));
+      out.v[i] = static_cast<float>(static_cast<double>(db) - ref_db);
+      top = std::max(top, out.v[i]);
+    }
+    chunk_top[ci] = top;
   }
+  float top = -std::numeric_limits<float>::infinity();
+  for (float t : chunk_top) top = std::max(top, t);
   if (c.top_db >= 0) {
     const float floor_db = static_cast<float>(static_cast<double>(top) - c.top_db);
     for (float& x : out.v) x = std::max(x, floor_db);
@@ -303,20 +373,39 @@ MatF mfcc(const MatF& mel_db, const MfccConfig& c) {
   M2C_CHECK(c.dct_type == 2 && c.norm == "ortho" && c.lifter == 0, "mfcc: only DCT-II ortho without lifter");
   const int64_t n = mel_db.cols;
   M2C_CHECK(c.n_mfcc <= n, "mfcc: n_mfcc ", c.n_mfcc, " exceeds the ", n, " mel bands");
-  MatD basis(c.n_mfcc, n);
-  for (int k = 0; k < c.n_mfcc; ++k) {
-    const double s = (k == 0 ? std::sqrt(1.0 / (4.0 * n)) : std::sqrt(1.0 / (2.0 * n))) * 2.0;
-    for (int64_t i = 0; i < n; ++i) basis(k, i) = s * std::cos(kPi * k * (2.0 * i + 1.0) / (2.0 * n));
-  }
+  // The DCT basis transposed, (n, kpad): row i holds basis(k, i) for k < n_mfcc (zero padded), so
+  // every coefficient's sum over i runs in order i = 0..n-1 in its own lane (the bits of the plain
+  // per-coefficient loop).
+  constexpr int kMaxPad = 64;
+  const int kpad = (c.n_mfcc + 7) / 8 * 8;
+  static detail::SetupCache<std::pair<int, int64_t>, MatD> cache(4);
+  const std::shared_ptr<const MatD> bt = cache.get(std::make_pair(c.n_mfcc, n), [&] {
+    MatD b(n, kpad);
+    for (int k = 0; k < c.n_mfcc; ++k) {
+      const double s = (k == 0 ? std::sqrt(1.0 / (4.0 * n)) : std::sqrt(1.0 / (2.0 * n))) * 2.0;
+      for (int64_t i = 0; i < n; ++i) b(i, k) = s * std::cos(kPi * k * (2.0 * i + 1.0) / (2.0 * n));
+    }
+    return b;
+  });
   MatF out(mel_db.rows, c.n_mfcc);
   M2C_PARALLEL_FOR
   for (int64_t t = 0; t < mel_db.rows; ++t) {
     const float* x = mel_db.row(t);
-    for (int k = 0; k < c.n_mfcc; ++k) {
-      const double* b = basis.row(k);
-      double acc = 0.0;
-      for (int64_t i = 0; i < n; ++i) acc += b[i] * x[i];
-      out(t, k) = static_cast<float>(acc);
+    float* o = out.row(t);
+    if (kpad <= kMaxPad) {
+      double acc[kMaxPad] = {};
+      for (int64_t i = 0; i < n; ++i) {
+        const double* b = bt->row(i);
+        const double xi = x[i];
+        for (int k = 0; k < kpad; ++k) acc[k] += b[k] * xi;
+      }
+      for (int k = 0; k < c.n_mfcc; ++k) o[k] = static_cast<float>(acc[k]);
+    } else {
+      for (int k = 0; k < c.n_mfcc; ++k) {
+        double acc = 0.0;
+        for (int64_t i = 0; i < n; ++i) acc += (*bt)(i, k) * x[i];
+        o[k] = static_cast<float>(acc);
+      }
     }
   }
   return out;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <random>
 #include <thread>
 #include <vector>
@@ -305,9 +306,79 @@ TEST(Audio, FusedStagesEqualTheUnfusedChain) {
     hc.margin_harmonic = hc.margin_percussive = margin;
     const HpssSpectra hs = hpss_spectra(d, hc);
     const HpssSignals sig = hpss(y, sc, hc, &d);
-    EXPECT_EQ(sig.harmonic, istft(hs.harmonic, sc, static_cast<int64_t>(y.size()))) << margin;
-    EXPECT_EQ(sig.percussive, istft(hs.percussive, sc, static_cast<int64_t>(y.size()))) << margin;
+    EXPECT_EQ(std::vector<float>(sig.harmonic.begin(), sig.harmonic.end()),
+              istft(hs.harmonic, sc, static_cast<int64_t>(y.size())))
+        << margin;
+    EXPECT_EQ(std::vector<float>(sig.percussive.begin(), sig.percussive.end()),
+              istft(hs.percussive, sc, static_cast<int64_t>(y.size())))
+        << margin;
   }
+}
+
+}  // namespace
+}  // namespace m2c::audio
+
+namespace m2c::audio {
+namespace {
+
+TEST(Audio, StreamedStftHpssAndMelEqualTheStoredStftRoute) {
+  // hpss_with_melspec computes the STFT inside the HPSS segments (several segments here, frames at
+  // segment edges transformed twice) and must give the bits of stft + apply_filterbank_power + hpss,
+  // on any thread count.
+  const std::vector<float> y = noise(200000, 23);
+  const StftConfig sc;
+  const MatCF d = stft(y, sc);
+  ASSERT_GT(d.rows, 3 * 128);  // more than three 128-hop segments
+  const std::shared_ptr<const Filterbank> fb = cached_mel_filterbank(22050.0, sc.n_fft, MelConfig{});
+  const MatF want_mel = apply_filterbank_power(mel_filterbank(22050.0, sc.n_fft, MelConfig{}), d);
+  const HpssConfig hc;
+  const HpssSignals want = hpss(y, sc, hc, &d);
+  const int before = num_threads();
+  for (int threads : {1, 2}) {
+    set_num_threads(threads);
+    const HpssMel got = hpss_with_melspec(y, sc, hc, *fb);
+    EXPECT_EQ(got.melspec.rows, want_mel.rows);
+    EXPECT_EQ(got.melspec.v, want_mel.v) << threads;
+    EXPECT_EQ(got.signals.harmonic, want.harmonic) << threads;
+    EXPECT_EQ(got.signals.percussive, want.percussive) << threads;
+  }
+  set_num_threads(before);
+}
+
+TEST(Audio, CachedSetupEqualsAFreshBuild) {
+  const MelConfig mc;
+  const std::shared_ptr<const Filterbank> a = cached_mel_filterbank(30720.0, 2048, mc);
+  const std::shared_ptr<const Filterbank> b = cached_mel_filterbank(30720.0, 2048, mc);
+  EXPECT_EQ(a.get(), b.get());  // built once
+  EXPECT_EQ(a->fb.v, mel_filterbank(30720.0, 2048, mc).v);
+  MelConfig other = mc;
+  other.fmax = 11025.0;
+  const std::shared_ptr<const Filterbank> c = cached_mel_filterbank(30720.0, 2048, other);
+  EXPECT_NE(a.get(), c.get());
+  EXPECT_EQ(c->fb.v, mel_filterbank(30720.0, 2048, other).v);
+  // Each row's range holds all its non-zeros.
+  for (int64_t m = 0; m < c->fb.rows; ++m)
+    for (int64_t k = 0; k < c->fb.cols; ++k)
+      if (c->fb(m, k) != 0.0f) {
+        EXPECT_GE(k, c->lo[m]);
+        EXPECT_LT(k, c->hi[m]);
+      }
+}
+
+TEST(Audio, CqtMagnitudeEqualsMagnitudeOfCqtAndRepeatsExactly) {
+  const std::vector<float> y = noise(3840 * 6, 31);
+  CqtConfig cc;
+  cc.n_octaves = 5;
+  CqtInfo i1, i2;
+  const MatF mag = cqt_magnitude(y, 3840.0, 0.03, cc, &i1);
+  const MatF want = magnitude(cqt(y, 3840.0, 0.03, cc, &i2), 1.0);  // second call: cached basis
+  EXPECT_EQ(mag.rows, want.rows);
+  EXPECT_EQ(mag.v, want.v);
+  ASSERT_EQ(i1.octaves.size(), 5u);
+  EXPECT_EQ(i1.octaves[4].nnz, i2.octaves[4].nnz);
+  EXPECT_EQ(i1.octaves[4].n_samples, i2.octaves[4].n_samples);
+  // A different tuning is a different basis (not a stale cache entry).
+  EXPECT_NE(cqt_magnitude(y, 3840.0, -0.2, cc).v, mag.v);
 }
 
 }  // namespace

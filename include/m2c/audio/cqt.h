@@ -71,6 +71,8 @@ struct CqtInfo {
 // CQT of y (float32) at sr with the given tuning: (T, n_octaves*bins_per_octave) complex64,
 // column k = bin k from the tuned fmin.
 MatCF cqt(std::span<const float> y, double sr, double tuning, const CqtConfig& c, CqtInfo* info = nullptr);
+// magnitude(cqt(y, sr, tuning, c, info), 1) without storing the complex CQT (same values).
+MatF cqt_magnitude(std::span<const float> y, double sr, double tuning, const CqtConfig& c, CqtInfo* info = nullptr);
 
 struct ChromaConfig {
   int n_chroma = 12;

@@ -81,7 +81,7 @@ struct Features {
   double melspec_ref_max = 0;
   MatF cqt_mag;                    // (T, n_bins)
   CqtInfo cqt_info;
-  std::vector<float> y_harmonic, y_percussive;
+  UninitVector<float> y_harmonic, y_percussive;
   MatF onset_melspec_db;           // (T,128)
   std::vector<double> tempo_tg_mean, beat_localscore, beat_cumscore;
   std::vector<int64_t> beat_frames_untrimmed;
@@ -94,6 +94,9 @@ struct Features {
 // Extracts the features of mono float32 samples y at c.sr. Throws m2c::Error for audio shorter
 // than one frame (n_fft samples) or with non-finite samples.
 Features extract_features(std::span<const float> y, const FeatureConfig& c);
+// True when extract_features computes the shared STFT inside HPSS (hpss_with_melspec) instead of
+// storing it: inputs whose complex64 STFT would exceed 16 MB. Either route gives the same bits.
+bool streams_stft(int64_t n_samples, const FeatureConfig& c);
 // load_audio(path, c.decode with target_sr = c.sr) + extract_features; errors name the file.
 Features extract_features_file(const std::string& path, const FeatureConfig& c);
 

@@ -43,7 +43,7 @@ struct HpssSpectra {
 HpssSpectra hpss_spectra(const MatCF& d, const HpssConfig& c);
 
 struct HpssSignals {
-  std::vector<float> harmonic, percussive;
+  UninitVector<float> harmonic, percussive;  // (written in full by the inverse STFT)
 };
 // y -> (y_h, y_p), both len(y). `d` may pass the precomputed stft(y, sc) to save one STFT.
 // Same values as istft(hpss_spectra(D)) for both parts; with AVX-512 it is tiled: each inverse-STFT
@@ -51,5 +51,16 @@ struct HpssSignals {
 // besides D no (T, bins) array is made and long songs stay linear in time.
 HpssSignals hpss(std::span<const float> y, const StftConfig& sc, const HpssConfig& c,
                  const MatCF* d = nullptr);
+
+struct HpssMel {
+  HpssSignals signals;
+  MatF melspec;  // (T, n_mels)
+};
+// hpss(y, sc, c) and apply_filterbank_power(fb, stft(y, sc)) in one pass, same values. With
+// AVX-512 the STFT is computed tile by tile inside the HPSS segments (a few frames at segment
+// edges twice), so not even D is stored: for long songs this saves the (T, bins) complex64 array
+// (118 MB for 4 minutes at 30720 Hz) and its page faults.
+HpssMel hpss_with_melspec(std::span<const float> y, const StftConfig& sc, const HpssConfig& c,
+                          const Filterbank& fb);
 
 }  // namespace m2c::audio

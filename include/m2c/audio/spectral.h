@@ -7,6 +7,7 @@
 // stored as complex64, power/mel/dB/MFCC are float32 values (computed here in double and rounded).
 #pragma once
 
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -73,12 +74,24 @@ double mel_to_hz(double mel, bool htk);
 std::vector<double> linspace(double start, double stop, int64_t num);
 // Mel filterbank (n_mels, n_fft/2+1) stored as float32, librosa.filters.mel.
 MatF mel_filterbank(double sr, int n_fft, const MelConfig& c);
+// A filterbank with each row's non-zero column range [lo, hi) (products skip the zeros).
+struct Filterbank {
+  MatF fb;                       // (n_filters, bins)
+  std::vector<int64_t> lo, hi;   // (n_filters,)
+  explicit Filterbank(MatF f);
+};
+// mel_filterbank(sr, n_fft, c) built once per distinct (sr, n_fft, c) and shared (thread-safe;
+// the 16 most recently used are kept), so repeated extractions skip the per-call setup.
+std::shared_ptr<const Filterbank> cached_mel_filterbank(double sr, int n_fft, const MelConfig& c);
 // M = fb . S for a power spectrogram S (T, bins) -> (T, n_mels); accumulated in double.
 MatF apply_filterbank(const MatF& fb, const MatF& s);
 // apply_filterbank(fb, magnitude(d, 2)) without storing the power spectrogram (same values).
 MatF apply_filterbank_power(const MatF& fb, const MatCF& d);
 // apply_filterbank(fb, stft_magnitude(y, c, 2)) without storing the power spectrogram.
 MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const MatF& fb);
+// The same two on a prepared Filterbank (same values).
+MatF apply_filterbank_power(const Filterbank& fb, const MatCF& d);
+MatF stft_filterbank_power(std::span<const float> y, const StftConfig& c, const Filterbank& fb);
 
 struct PowerToDbConfig {
   std::string ref = "max";  // "max": global maximum; "value": ref_value
