@@ -230,7 +230,9 @@ std::vector<AblationRow> run_ablate(const AblationConfig& c, const std::string& 
     // Tables after every variant, so an interrupted run still leaves the finished rows.
     write_ablation_tables(out, c, rows,
                           std::string(synthetic ? "**SYNTHETIC corpus** (m2c synth): the numbers are NOT comparable "
-                                                  "with the paper's AIST++ numbers beside them."
+                                                  "with the paper's AIST++ numbers beside them. FID_g and Div_g say nothing here: some GT "
+                                                  "geometric features are constant over the synthetic GT set, and the reference protocol "
+                                                  "divides them by std + 1e-10 (the evaluator warns about each)."
                                                 : "Cache: " + cache_dir) +
                               " Configs: `" + c.config_dir + "`; cache `" + cache_dir + "`.");
   }
