@@ -13,12 +13,12 @@
 #   M2C_JOBS          build and ctest parallelism (default nproc)
 #   M2C_ASAN_DIR      build directory (default build-asan)
 #   M2C_ASAN_LAYERS   "io train ..." build and run only those layers' test binaries (their fast
-#                     tests; add "slow" to the list to build every *_slow binary and run them too)
+#                     tests; add "slow" / "mpi" to the list to build every *_slow / *_mpi binary
+#                     and run them too)
 #   ASAN_OPTIONS, UBSAN_OPTIONS are appended to the defaults below.
 #
-# .ci/run calls this (no arguments, the whole suite) after `tools/run test` only when
-# M2C_CI_SANITIZE=1: it becomes the default once every layer has been found clean and the run
-# timed (README, "Reliability: sanitizers and fuzzing").
+# .ci/run calls this after `tools/run test` with M2C_ASAN_LAYERS="io autograd" (the part that
+# fits the CI budget); M2C_CI_SANITIZE=full makes it the whole suite, 0 skips it.
 # A clean clone builds from scratch (no ccache); the sanitizer runtimes (libasan8, liblsan0,
 # libubsan1) come with g++ (libgcc-12-dev) from `tools/run setup`.
 set -euo pipefail
@@ -53,8 +53,8 @@ if [ "$fast" = 1 ]; then ctest_args+=(-LE slow); fi
 if [ -n "${M2C_ASAN_LAYERS:-}" ]; then
   targets=()
   for l in $M2C_ASAN_LAYERS; do
-    if [ "$l" = slow ]; then
-      for t in $(ninja -C "$dir" -t targets all | sed -n 's/^\(test_[a-z]*_slow\): .*/\1/p'); do
+    if [ "$l" = slow ] || [ "$l" = mpi ]; then
+      for t in $(ninja -C "$dir" -t targets all | sed -n "s/^\(test_[a-z]*_$l\): .*/\1/p"); do
         targets+=("$t")
       done
     else
