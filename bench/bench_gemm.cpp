@@ -1,8 +1,9 @@
 // m2c_bench gemm: times tensor::gemm (C = A B, row-major, float32) at one shape and thread count
 // and prints {"bench":"gemm","m":..,"k":..,"n":..,"threads":..,"gflops":..,"ms_median":..}.
-// --ta / --tb time the transposed variants (as used by backward passes). --compare-openblas
-// times the same product in numpy (OpenBLAS, its AVX-512 kernels free, same thread count) in the
-// same invocation and adds its GFLOP/s and the ratio.
+// --ta / --tb time the transposed variants (as used by backward passes). --suite times 1024^3
+// and the GPT shapes instead (one JSON line each). --compare-openblas times the same product in
+// numpy (OpenBLAS, its AVX-512 kernels free, same thread count) in the same invocation and adds
+// its GFLOP/s and the ratio.
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -16,24 +17,26 @@
 
 namespace m2c::bench {
 
-int bench_gemm(const std::vector<std::string>& argv) {
-  apps::Args args("m2c_bench gemm", "time one sgemm shape");
-  args.option("m", "M", "rows of C", false, "1024")
-      .option("k", "K", "inner dimension", false, "1024")
-      .option("n", "N", "columns of C", false, "1024")
-      .option("threads", "T", "OpenMP threads (0 = default)", false, "0")
-      .option("reps", "R", "timed repetitions (0 = about 1 s worth)", false, "0")
-      .flag("ta", "A is given transposed (K, M)")
-      .flag("tb", "B is given transposed (N, K)")
-      .flag("serial", "time gemm_serial (the calling thread only) instead")
-      .flag("compare-openblas", "also time numpy's matmul (OpenBLAS) on the same shape");
-  if (!args.parse(argv)) {
-    std::printf("%s", args.usage().c_str());
-    return 0;
-  }
-  const int64_t M = args.get_int("m"), K = args.get_int("k"), N = args.get_int("n");
-  set_num_threads(args.get_int("threads"));
-  const bool ta = args.get_flag("ta"), tb = args.get_flag("tb"), serial = args.get_flag("serial");
+namespace {
+
+struct Shape {
+  int64_t m, n, k;
+  bool ta, tb;
+};
+
+// The --suite shapes: 1024^3 in the three layouts, then the GPT linears at batch 32 x 87 tokens
+// (y = x W^T: B transposed) of the small (C 256) and full (C 768) models, and the full model's
+// backward products (dX = dY W, dW = dY^T X).
+const Shape kSuite[] = {{1024, 1024, 1024, false, false}, {1024, 1024, 1024, true, false},
+                        {1024, 1024, 1024, false, true},  {2784, 256, 256, false, true},
+                        {2784, 2304, 768, false, true},   {2784, 3072, 768, false, true},
+                        {2784, 768, 3072, false, true},   {2784, 768, 3072, false, false},
+                        {768, 3072, 2784, true, false}};
+
+// Times one shape and prints its JSON line.
+void time_shape(const Shape& s, bool serial, int reps_arg, bool compare) {
+  const int64_t M = s.m, N = s.n, K = s.k;
+  const bool ta = s.ta, tb = s.tb;
   Rng rng(1);
   tensor::Tensor A = tensor::Tensor::randn({M, K}, rng), B = tensor::Tensor::randn({K, N}, rng);
   tensor::Tensor C = tensor::Tensor::zeros({M, N});
@@ -45,13 +48,13 @@ int bench_gemm(const std::vector<std::string>& argv) {
   const double t0 = now_s();
   run();
   const double one = now_s() - t0;
-  int reps = args.get_int("reps");
+  int reps = reps_arg;
   if (reps <= 0) reps = std::max(5, std::min(200, static_cast<int>(1.0 / std::max(one, 1e-6))));
   std::vector<double> ms;
   for (int r = 0; r < reps; ++r) {
-    const double s = now_s();
+    const double t = now_s();
     run();
-    ms.push_back(1e3 * (now_s() - s));
+    ms.push_back(1e3 * (now_s() - t));
   }
   const double med = median(ms);
   const double gflops = 2.0 * M * N * K / (med * 1e-3) / 1e9;
@@ -60,7 +63,7 @@ int bench_gemm(const std::vector<std::string>& argv) {
       "\"tb\":%d,\"gflops\":%.1f,\"ms_median\":%.4f",
       static_cast<long>(M), static_cast<long>(K), static_cast<long>(N), num_threads(), ta ? 1 : 0,
       tb ? 1 : 0, gflops, med);
-  if (args.get_flag("compare-openblas")) {
+  if (compare) {
     // numpy passes a transposed view to BLAS as a transpose flag, so the variants match.
     char cmd[1024];
     std::snprintf(cmd, sizeof cmd,
@@ -90,6 +93,37 @@ int bench_gemm(const std::vector<std::string>& argv) {
     }
   }
   std::printf("}\n");
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+int bench_gemm(const std::vector<std::string>& argv) {
+  apps::Args args("m2c_bench gemm", "time one sgemm shape");
+  args.option("m", "M", "rows of C", false, "1024")
+      .option("k", "K", "inner dimension", false, "1024")
+      .option("n", "N", "columns of C", false, "1024")
+      .option("threads", "T", "OpenMP threads (0 = default)", false, "0")
+      .option("reps", "R", "timed repetitions (0 = about 1 s worth)", false, "0")
+      .flag("ta", "A is given transposed (K, M)")
+      .flag("tb", "B is given transposed (N, K)")
+      .flag("serial", "time gemm_serial (the calling thread only) instead")
+      .flag("suite", "time 1024^3 and the GPT shapes (ignores --m --k --n --ta --tb)")
+      .flag("compare-openblas", "also time numpy's matmul (OpenBLAS) on the same shape");
+  if (!args.parse(argv)) {
+    std::printf("%s", args.usage().c_str());
+    return 0;
+  }
+  set_num_threads(args.get_int("threads"));
+  const bool serial = args.get_flag("serial"), compare = args.get_flag("compare-openblas");
+  const int reps = args.get_int("reps");
+  if (args.get_flag("suite")) {
+    for (const Shape& s : kSuite) time_shape(s, serial, reps, compare);
+    return 0;
+  }
+  time_shape({args.get_int("m"), args.get_int("n"), args.get_int("k"), args.get_flag("ta"),
+              args.get_flag("tb")},
+             serial, reps, compare);
   return 0;
 }
 

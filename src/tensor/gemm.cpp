@@ -3,18 +3,25 @@
 // With AVX-512 (compile time, -march=native on this machine) a packed BLIS-style GEMM: op(A) and
 // op(B) are packed into MR-row / NR-column micro-panels (zero padded, transposes resolved while
 // packing), and a 12x32 register-blocked micro-kernel (24 zmm accumulators, broadcast-FMA) runs
-// over them. The inner dimension is cut into fixed chunks of at most kKc (a function of K only):
-// every C element is  C = beta C + alpha sum_chunk0, then C += alpha sum_chunk for each further
-// chunk, each chunk an FMA chain in k order. That order does not depend on where the element sits
-// in a tile, on M, N, or on how C is split between threads, so results are bit-identical for any
-// thread count and gemm() == gemm_serial() bit for bit.
+// over them. op(B) is packed per block of columns (all of K, <= 8 MB, two buffers alternating)
+// by the whole team, op(A) per tile of <= 192 rows x chunk by the thread that uses it, right
+// before use; one parallel region per product, tasks handed out dynamically with no barrier
+// (see GemmJob). The inner dimension is cut into fixed chunks of at most kKc (a function of K
+// only): every C element is  C = beta C + alpha sum_chunk0, then C += alpha sum_chunk for each
+// further chunk, each chunk an FMA chain in k order. That order does not depend on where the
+// element sits in a tile, on M, N, or on how C is split between threads, so results are
+// bit-identical for any thread count and gemm() == gemm_serial() bit for bit.
 // Without AVX-512: Eigen maps (EIGEN_DONT_PARALLELIZE), parallelised over a fixed grid of output
 // blocks that depends only on (M, N, K).
 #include "m2c/tensor/gemm.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
+#include <memory>
+#include <thread>
+#include <vector>
 
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
@@ -58,7 +65,8 @@ void scale_c(int64_t m, int64_t n, float beta, float* C, int64_t ldc) {
 constexpr int kMr = 12;        // micro-tile rows
 constexpr int kNr = 32;        // micro-tile columns (2 zmm)
 constexpr int64_t kKc = 512;   // max inner chunk (fixes the summation order)
-constexpr int64_t kMc = 192;   // rows of a macro tile (its A block stays in L2)
+constexpr int64_t kMc = 192;   // max rows of a packed A block (mc, kc): 384 KB, in L2
+constexpr int kPfB = 8;        // B prefetch distance in the micro-kernel (k steps)
 
 // Per-thread packing buffers, 64-byte aligned, grown on demand.
 struct PackBuf {
@@ -156,15 +164,16 @@ void pack_a(bool ta, const float* A, int64_t lda, int64_t i0, int64_t mc, int64_
   }
 }
 
-// Bp: ceil(nc/kNr) panels of (kc, kNr): Bp[panel][k][c] = op(B)(p0 + k, j0 + panel kNr + c).
+// Bp: ceil(nc/kNr) panels of (kc, kNr), panel p at Bp + p pstride (pstride >= kc kNr):
+// Bp[p pstride + k kNr + c] = op(B)(p0 + k, j0 + p kNr + c).
 void pack_b(bool tb, const float* B, int64_t ldb, int64_t j0, int64_t nc, int64_t p0, int64_t kc,
-            float* Bp) {
+            float* Bp, int64_t pstride) {
   if (!tb) {  // B stored (K, N): row k read contiguously across the panels
     for (int64_t k = 0; k < kc; ++k) {
       const float* src = B + (p0 + k) * ldb + j0;
       for (int64_t jr = 0; jr < nc; jr += kNr) {
         const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
-        float* d = Bp + jr * kc + k * kNr;
+        float* d = Bp + jr / kNr * pstride + k * kNr;
         _mm512_store_ps(d, _mm512_maskz_loadu_ps(lane_mask(nr), src + jr));
         _mm512_store_ps(d + 16, _mm512_maskz_loadu_ps(lane_mask(nr - 16), src + jr + 16));
       }
@@ -175,15 +184,17 @@ void pack_b(bool tb, const float* B, int64_t ldb, int64_t j0, int64_t nc, int64_
     const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
     for (int h = 0; h < 2; ++h) {
       const int rows = std::max(0, std::min(16, nr - 16 * h));
-      interleave_rows(B + (j0 + jr + 16 * h) * ldb + p0, ldb, rows, kc, Bp + jr * kc + 16 * h,
-                      kNr, 16);
+      interleave_rows(B + (j0 + jr + 16 * h) * ldb + p0, ldb, rows, kc,
+                      Bp + jr / kNr * pstride + 16 * h, kNr, 16);
     }
   }
 }
 
 // C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc : += alpha acc), acc = Ap^T Bp over kc.
-void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict b, float* C,
-                  int64_t ldc, int mr, int nr, float alpha, float beta, bool first) {
+// Kept out of line: one call per kc-long loop costs nothing and keeps the tile loops small.
+__attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict a,
+                                            const float* __restrict b, float* C, int64_t ldc,
+                                            int mr, int nr, float alpha, float beta, bool first) {
   __m512 c00 = _mm512_setzero_ps(), c01 = _mm512_setzero_ps(), c10 = _mm512_setzero_ps(),
          c11 = _mm512_setzero_ps(), c20 = _mm512_setzero_ps(), c21 = _mm512_setzero_ps(),
          c30 = _mm512_setzero_ps(), c31 = _mm512_setzero_ps(), c40 = _mm512_setzero_ps(),
@@ -204,8 +215,8 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
   }
   for (int64_t k = 0; k < kc; ++k) {
     const __m512 b0 = _mm512_load_ps(b), b1 = _mm512_load_ps(b + 16);
-    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * kNr), _MM_HINT_T0);
-    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * kNr + 16), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr + 16), _MM_HINT_T0);
     M2C_ROW(0, c00, c01) M2C_ROW(1, c10, c11) M2C_ROW(2, c20, c21) M2C_ROW(3, c30, c31)
     M2C_ROW(4, c40, c41) M2C_ROW(5, c50, c51) M2C_ROW(6, c60, c61) M2C_ROW(7, c70, c71)
     M2C_ROW(8, c80, c81) M2C_ROW(9, c90, c91) M2C_ROW(10, ca0, ca1) M2C_ROW(11, cb0, cb1)
@@ -262,9 +273,197 @@ void micro_kernel(int64_t kc, const float* __restrict a, const float* __restrict
 
 inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
 
-// C (M, N) = alpha op(A) op(B) + beta C. op(A) is packed whole (every chunk q of the inner
-// dimension at offset p0 Mp, panel ir at + ir kc), op(B) in column slabs of at most 16 M floats;
-// then macro tiles of C run as independent tasks. `par`: both loops use the OpenMP threads.
+// Cache blocking of the loops around the micro-kernel. None of these changes a bit of the
+// result (only kKc's chunking does): they decide which tiles are computed when and by whom.
+constexpr int64_t kBBlock = int64_t{1} << 21;  // max floats of a packed B block (8 MB; 2 buffers)
+constexpr int64_t kNsub = 256;  // columns one A micro-panel sweeps: B (kc, 256) 512 KB, in L2
+constexpr int64_t kBGroup = 4;  // B micro-panels packed per task
+
+// Columns of one packed B block (all of K, nc): N split into the fewest equal blocks (multiples
+// of kNr) of at most kBBlock floats (at least one micro-panel).
+inline int64_t block_cols(int64_t N, int64_t K) {
+  const int64_t np = round_up(N, kNr);
+  const int64_t nblk = std::max<int64_t>(1, (np * K + kBBlock - 1) / kBBlock);
+  return std::max<int64_t>(kNr, round_up((np + nblk - 1) / nblk, kNr));
+}
+
+// [lo, hi) of `count` items, part i of n (contiguous, sizes differ by at most one).
+inline void share(int64_t count, int64_t i, int64_t n, int64_t& lo, int64_t& hi) {
+  lo = count * i / n;
+  hi = count * (i + 1) / n;
+}
+
+// Micro-panels of the next guided row task when `left` remain: ~left / (2 nt), in [4, kMc/kMr].
+inline int64_t guided_size(int64_t left, int nt) {
+  const int64_t s = std::max<int64_t>(4, (left + 2 * nt - 1) / (2 * nt));
+  return std::min<int64_t>({s, kMc / kMr, left});
+}
+
+// The C tiles of one packed B block: row tasks of <= kMc rows x column tasks. One thread: row
+// tasks of kMc rows. A team: enough tiles for the dynamic hand-out to balance the threads even
+// when one of them is slowed (a shared machine): when M has >= 8 micro-panels per thread, row
+// tasks only, shrinking like guided scheduling (about 1/(2 nt) of the rows left, >= 4 panels)
+// so the last ones are small; else equal row tasks x column tasks (>= 4 B panels each; each
+// column task packs its own copy of the A block, so no more than needed).
+struct TaskGrid {
+  int64_t row_tasks, col_tasks;
+  bool guided;  // row task r: panels [GemmJob::guided_start[r], guided_start[r + 1])
+};
+
+TaskGrid task_grid(int64_t M, int64_t npan, int nt) {
+  const int64_t mpan = (M + kMr - 1) / kMr;
+  const int64_t rt = (mpan + kMc / kMr - 1) / (kMc / kMr);
+  if (nt <= 1) return {rt, 1, false};
+  if (mpan >= 8 * nt) {
+    int64_t n = 0;
+    for (int64_t left = mpan; left > 0; ++n) left -= guided_size(left, nt);
+    return {n, 1, true};
+  }
+  int64_t ct = (2 * nt + rt - 1) / rt;
+  while ((rt * ct) % nt != 0) ++ct;
+  return {rt, std::max<int64_t>(1, std::min(ct, npan / 4)), false};
+}
+
+// One product's shared state. The work is one list of tasks, handed out in order by `next`:
+// for each packed B block b (nc columns, all of K): its pack tasks (a group of kBGroup B panels
+// of one inner chunk into Bp[b % 2]), then its C tiles. A tile waits until block b is fully
+// packed; a pack task of block b waits until every tile of block b - 2 (the previous user of
+// its buffer) is done. Both only wait for tasks earlier in the list, which have already been
+// taken by running threads, so the team never deadlocks, and it never meets at a barrier.
+struct GemmJob {
+  bool ta, tb;
+  int64_t M, N, K;
+  float alpha, beta;
+  const float* A;
+  int64_t lda;
+  const float* B;
+  int64_t ldb;
+  float* C;
+  int64_t ldc;
+  float* Bp[2];
+  int64_t nk, ncb, nblocks;  // inner chunks, columns per B block, B blocks
+  const int64_t* guided_start;     // panel where each guided row task starts (+ the end)
+  std::atomic<int64_t> next{0};
+  std::atomic<int64_t>* packed;    // finished pack tasks per block
+  std::atomic<int64_t>* computed;  // finished tiles per block
+};
+
+// Per-thread array of task counters, grown on demand (no allocation per product).
+struct Counters {
+  std::unique_ptr<std::atomic<int64_t>[]> p;
+  int64_t n = 0;
+  std::atomic<int64_t>* get(int64_t want) {
+    if (want > n) {
+      p = std::make_unique<std::atomic<int64_t>[]>(static_cast<size_t>(want));
+      n = want;
+    }
+    for (int64_t i = 0; i < want; ++i) p[i].store(0, std::memory_order_relaxed);
+    return p.get();
+  }
+};
+
+inline void wait_until(const std::atomic<int64_t>& counter, int64_t target) {
+  for (int spins = 0; counter.load(std::memory_order_acquire) < target; ++spins) {
+    if (spins < 4096)
+      _mm_pause();
+    else
+      std::this_thread::yield();  // the thread we wait for may be descheduled
+  }
+}
+
+// Block b's columns and task counts.
+struct BlockInfo {
+  int64_t jc, nc, npan, groups, pack_tasks, tiles;
+  TaskGrid grid;
+};
+
+BlockInfo block_info(const GemmJob& j, int64_t b, int nt) {
+  BlockInfo o;
+  o.jc = b * j.ncb;
+  o.nc = std::min(j.ncb, j.N - o.jc);
+  o.npan = (o.nc + kNr - 1) / kNr;
+  o.groups = (o.npan + kBGroup - 1) / kBGroup;
+  o.pack_tasks = o.groups * j.nk;
+  o.grid = task_grid(j.M, o.npan, nt);
+  o.tiles = o.grid.row_tasks * o.grid.col_tasks;
+  return o;
+}
+
+// Pack task t of block b: chunk q, panels [g kBGroup, ...) into Bp[b % 2] (chunk q at p0 Np).
+void run_pack(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t t) {
+  const int64_t q = t / bi.groups, c = (t % bi.groups) * kBGroup * kNr;
+  const int64_t p0 = kchunk_begin(j.K, q), kc = kchunk_begin(j.K, q + 1) - p0;
+  pack_b(j.tb, j.B, j.ldb, bi.jc + c, std::min(kBGroup * kNr, bi.nc - c), p0, kc,
+         j.Bp[b % 2] + p0 * bi.npan * kNr + c * kc, kNr * kc);
+}
+
+// Tile `task` of block b: the chunks in order, each packing op(A)(its rows, chunk) into this
+// thread's buffer right before use and sweeping, per A micro-panel (L1), the B micro-panels of
+// kNsub columns (L2). Every element gets beta C + alpha sum_chunk0, then + alpha sum_chunk1, ...
+void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, float* Ap) {
+  const int64_t mpan = (j.M + kMr - 1) / kMr, Np = bi.npan * kNr;
+  int64_t i0, i1, c0, c1;
+  if (bi.grid.guided) {
+    i0 = j.guided_start[task / bi.grid.col_tasks];
+    i1 = j.guided_start[task / bi.grid.col_tasks + 1];
+  } else {
+    share(mpan, task / bi.grid.col_tasks, bi.grid.row_tasks, i0, i1);
+  }
+  share(bi.npan, task % bi.grid.col_tasks, bi.grid.col_tasks, c0, c1);
+  i0 *= kMr;
+  i1 = std::min(j.M, i1 * kMr);
+  c0 *= kNr;
+  c1 = std::min(bi.nc, c1 * kNr);
+  for (int64_t q = 0; q < j.nk; ++q) {
+    const int64_t p0 = kchunk_begin(j.K, q), kc = kchunk_begin(j.K, q + 1) - p0;
+    const float* Bq = j.Bp[b % 2] + p0 * Np;
+    for (int64_t ic = i0; ic < i1; ic += kMc) {
+      const int64_t mc = std::min(kMc, i1 - ic);
+      pack_a(j.ta, j.A, j.lda, ic, mc, p0, kc, Ap);
+      for (int64_t js = c0; js < c1; js += kNsub) {
+        const int64_t je = std::min(c1, js + kNsub);
+        for (int64_t ir = 0; ir < mc; ir += kMr) {
+          const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
+          const float* a = Ap + ir * kc;
+          float* c_row = j.C + (ic + ir) * j.ldc + bi.jc;
+          for (int64_t jr = js; jr < je; jr += kNr) {
+            const int nr = static_cast<int>(std::min<int64_t>(kNr, je - jr));
+            micro_kernel(kc, a, Bq + jr * kc, c_row + jr, j.ldc, mr, nr, j.alpha, j.beta, q == 0);
+          }
+        }
+      }
+    }
+  }
+}
+
+// Every thread of the team (or the caller alone) takes tasks until the list is exhausted.
+void gemm_worker(GemmJob& j, int nt) {
+  thread_local PackBuf abuf;
+  float* Ap = abuf.get(static_cast<size_t>(kMc * kchunk_begin(j.K, 1)));
+  int64_t b = 0, begin = 0;  // current block and its first task index
+  BlockInfo bi = block_info(j, 0, nt);
+  for (;;) {
+    const int64_t t = j.next.fetch_add(1, std::memory_order_relaxed);
+    while (b < j.nblocks && t >= begin + bi.pack_tasks + bi.tiles) {
+      begin += bi.pack_tasks + bi.tiles;
+      if (++b < j.nblocks) bi = block_info(j, b, nt);
+    }
+    if (b >= j.nblocks) return;
+    const int64_t u = t - begin;
+    if (u < bi.pack_tasks) {
+      if (b >= 2) wait_until(j.computed[b - 2], block_info(j, b - 2, nt).tiles);
+      run_pack(j, bi, b, u);
+      j.packed[b].fetch_add(1, std::memory_order_release);
+    } else {
+      wait_until(j.packed[b], bi.pack_tasks);
+      run_tile(j, bi, b, u - bi.pack_tasks, Ap);
+      j.computed[b].fetch_add(1, std::memory_order_release);
+    }
+  }
+}
+
+// C (M, N) = alpha op(A) op(B) + beta C. `par`: the OpenMP threads share the work in one
+// parallel region; otherwise the calling thread does it all (same bits either way).
 void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
                  const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
                  int64_t ldc) {
@@ -272,66 +471,49 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
     scale_c(M, N, beta, C, ldc);
     return;
   }
-  thread_local PackBuf abuf, bbuf;
-  const int64_t nk = n_kchunks(K), Mp = round_up(M, kMr), na = Mp / kMr;
-  const int64_t slab = std::max<int64_t>(kNr, (int64_t{1} << 24) / K / kNr * kNr);
-  float* Ap = abuf.get(static_cast<size_t>(Mp * K));
-  float* Bp = bbuf.get(static_cast<size_t>(round_up(std::min(N, slab), kNr) * K));
   const int nt = par ? std::max(1, num_threads()) : 1;
-  constexpr int64_t kGroup = 8;  // panels packed per task
-  const int64_t ga = (na + kGroup - 1) / kGroup;
-  for (int64_t j0 = 0; j0 < N; j0 += slab) {
-    const int64_t nc = std::min(slab, N - j0), Np = round_up(nc, kNr), nb = Np / kNr;
-    const int64_t gb = (nb + kGroup - 1) / kGroup;
-    const int64_t npa = j0 == 0 ? ga * nk : 0;  // A is packed once, with the first slab
-    const int64_t ntask = npa + gb * nk;
-#ifdef M2C_HAVE_OPENMP
-#pragma omp parallel for schedule(static) if (par)
-#endif
-    for (int64_t t = 0; t < ntask; ++t) {
-      if (t < npa) {
-        const int64_t q = t / ga, ir = (t % ga) * kGroup * kMr;
-        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
-        pack_a(ta, A, lda, ir, std::min<int64_t>(kGroup * kMr, M - ir), p0, kc,
-               Ap + p0 * Mp + ir * kc);
-      } else {
-        const int64_t u = t - npa, q = u / gb, jr = (u % gb) * kGroup * kNr;
-        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
-        pack_b(tb, B, ldb, j0 + jr, std::min<int64_t>(kGroup * kNr, nc - jr), p0, kc,
-               Bp + p0 * Np + jr * kc);
-      }
-    }
-    // Macro tiles (tm, tn), shrunk until there are >= 2 per thread (no effect on any bit).
-    int64_t tm = kMc, tn = 256;
-    auto count = [&] { return ((M + tm - 1) / tm) * ((nc + tn - 1) / tn); };
-    while (par && count() < 2 * nt && (tn > kNr || tm > kMr)) {
-      if (tn > kNr && (tn >= tm || tm <= kMr))
-        tn /= 2;
-      else
-        tm = round_up(tm / 2, kMr);
-    }
-    const int64_t gi = (M + tm - 1) / tm, gj = (nc + tn - 1) / tn;
-#ifdef M2C_HAVE_OPENMP
-#pragma omp parallel for schedule(dynamic, 1) if (par)
-#endif
-    for (int64_t t = 0; t < gi * gj; ++t) {
-      const int64_t i0 = (t / gj) * tm, i1 = std::min(M, i0 + tm);
-      const int64_t c0 = (t % gj) * tn, c1 = std::min(nc, c0 + tn);
-      for (int64_t q = 0; q < nk; ++q) {
-        const int64_t p0 = kchunk_begin(K, q), kc = kchunk_begin(K, q + 1) - p0;
-        const float* Aq = Ap + p0 * Mp;
-        const float* Bq = Bp + p0 * Np;
-        for (int64_t ir = i0; ir < i1; ir += kMr) {
-          const int mr = static_cast<int>(std::min<int64_t>(kMr, i1 - ir));
-          for (int64_t jr = c0; jr < c1; jr += kNr) {
-            const int nr = static_cast<int>(std::min<int64_t>(kNr, c1 - jr));
-            micro_kernel(kc, Aq + ir * kc, Bq + jr * kc, C + ir * ldc + j0 + jr, ldc, mr, nr,
-                         alpha, beta, q == 0);
-          }
-        }
-      }
+  GemmJob j;
+  j.ta = ta;
+  j.tb = tb;
+  j.M = M;
+  j.N = N;
+  j.K = K;
+  j.alpha = alpha;
+  j.beta = beta;
+  j.A = A;
+  j.lda = lda;
+  j.B = B;
+  j.ldb = ldb;
+  j.C = C;
+  j.ldc = ldc;
+  j.nk = n_kchunks(K);
+  j.ncb = block_cols(N, K);
+  j.nblocks = (N + j.ncb - 1) / j.ncb;
+  const TaskGrid g = task_grid(M, (std::min(j.ncb, N) + kNr - 1) / kNr, nt);
+  std::vector<int64_t> starts;
+  if (g.guided) {
+    starts.push_back(0);
+    for (int64_t left = (M + kMr - 1) / kMr; left > 0;) {
+      left -= guided_size(left, nt);
+      starts.push_back((M + kMr - 1) / kMr - left);
     }
   }
+  j.guided_start = starts.data();
+  thread_local Counters counters;  // the caller's, shared by its team
+  j.packed = counters.get(2 * j.nblocks);
+  j.computed = j.packed + j.nblocks;
+  thread_local PackBuf bbuf[2];
+  const size_t block_floats = static_cast<size_t>(j.ncb * K);
+  j.Bp[0] = bbuf[0].get(block_floats);
+  j.Bp[1] = j.nblocks > 1 ? bbuf[1].get(block_floats) : j.Bp[0];
+  if (nt <= 1) {
+    gemm_worker(j, 1);
+    return;
+  }
+#ifdef M2C_HAVE_OPENMP
+#pragma omp parallel num_threads(nt)
+  gemm_worker(j, nt);
+#endif
 }
 
 void gemm_block(bool ta, bool tb, int64_t m, int64_t n, int64_t k, float alpha, const float* A,

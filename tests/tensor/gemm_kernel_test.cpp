@@ -62,9 +62,13 @@ TEST(GemmKernel, EdgesAndLongInnerDimension) {
 
 TEST(GemmKernel, ParallelEqualsSerialBitForBit) {
   Rng rng(12);
+  // the last two are over one packed B block (8 MB): the blocks then alternate between two
+  // buffers while the threads run ahead; 40 rows also split the tiles by columns.
   for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{700, 300, 520},
                          {90, 2000, 64},
-                         {2784, 96, 300}}) {
+                         {2784, 96, 300},
+                         {40, 5000, 1100},
+                         {200, 1500, 3000}}) {
     for (int t = 0; t < 4; ++t) {
       const bool ta = t & 1, tb = t & 2;
       const auto A = rnd(M * K, rng), B = rnd(K * N, rng);
@@ -85,6 +89,40 @@ TEST(GemmKernel, ParallelEqualsSerialBitForBit) {
           << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb;
     }
   }
+}
+
+// Several packed B blocks and chunks, beta != 0: against a double-precision product, and the
+// same bits from 2 threads, 1 thread and gemm_serial inside a parallel loop.
+TEST(GemmKernel, MultiBlockAccurateAndThreadIndependent) {
+  Rng rng(14);
+  const int64_t M = 29, N = 2600, K = 1700;  // 2600 x 1700 floats: two B blocks, 4 chunks
+  const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);
+  const int prev = num_threads();
+  std::vector<float> c2 = C0, c1 = C0, cs = C0;
+  set_num_threads(2);
+  gemm(false, true, M, N, K, 0.5f, A.data(), K, B.data(), K, -1.5f, c2.data(), N);
+  set_num_threads(1);
+  gemm(false, true, M, N, K, 0.5f, A.data(), K, B.data(), K, -1.5f, c1.data(), N);
+  set_num_threads(2);
+  M2C_PARALLEL_FOR
+  for (int64_t i = 0; i < M; ++i)  // one row per iteration, as the ops layer's batched loops do
+    gemm_serial(false, true, 1, N, K, 0.5f, A.data() + i * K, K, B.data(), K, -1.5f,
+                cs.data() + i * N, N);
+  set_num_threads(prev);
+  EXPECT_EQ(0, std::memcmp(c2.data(), c1.data(), sizeof(float) * c1.size()));
+#if defined(__AVX512F__)
+  EXPECT_EQ(0, std::memcmp(c2.data(), cs.data(), sizeof(float) * c1.size()));
+#endif
+  double max_err = 0;
+  for (int64_t i = 0; i < M; ++i)
+    for (int64_t j = 0; j < N; ++j) {
+      double s = 0;
+      for (int64_t k = 0; k < K; ++k)
+        s += static_cast<double>(A[i * K + k]) * B[j * K + k];
+      const double want = 0.5 * s - 1.5 * C0[i * N + j];
+      max_err = std::max(max_err, std::fabs(c2[i * N + j] - want));
+    }
+  EXPECT_LT(max_err, 1e-4 * std::sqrt(static_cast<double>(K)) + 1e-5);
 }
 
 #if defined(__AVX512F__)
