@@ -174,6 +174,8 @@ if(M2C_BUILD_TESTS)
         target_link_libraries(test_${layer}_slow PRIVATE m2c_${dep})
       endforeach()
       target_link_libraries(test_${layer}_slow PRIVATE m2c_testutil GTest::gtest_main)
+      # Bit-exact pins of whole-song outputs hold only for the build type they were recorded in.
+      target_compile_definitions(test_${layer}_slow PRIVATE M2C_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
       gtest_discover_tests(test_${layer}_slow DISCOVERY_TIMEOUT 60
         PROPERTIES LABELS slow ENVIRONMENT "M2C_BUILD_DIR=${PROJECT_BINARY_DIR}")
     endif()

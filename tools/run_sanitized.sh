@@ -47,6 +47,10 @@ fi
 
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:${ASAN_OPTIONS:-}"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:${UBSAN_OPTIONS:-}"
+# Open MPI (the mpi tests' ranks) leaves its own allocations at MPI_Finalize: suppressed by
+# library name (tools/lsan_openmpi.supp), with its components kept loaded so frames have names.
+export LSAN_OPTIONS="suppressions=$here/tools/lsan_openmpi.supp:${LSAN_OPTIONS:-}"
+export OMPI_MCA_mca_base_component_disable_dlclose=1
 
 ctest_args=(--test-dir "$dir" --output-on-failure -j "$jobs" --timeout 3000)
 if [ "$fast" = 1 ]; then ctest_args+=(-LE slow); fi
