@@ -47,10 +47,6 @@ fi
 
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:${ASAN_OPTIONS:-}"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:${UBSAN_OPTIONS:-}"
-# Open MPI (the mpi tests' ranks) leaves its own allocations at MPI_Finalize: suppressed by
-# library name (tools/lsan_openmpi.supp), with its components kept loaded so frames have names.
-export LSAN_OPTIONS="suppressions=$here/tools/lsan_openmpi.supp:${LSAN_OPTIONS:-}"
-export OMPI_MCA_mca_base_component_disable_dlclose=1
 
 ctest_args=(--test-dir "$dir" --output-on-failure -j "$jobs" --timeout 3000)
 if [ "$fast" = 1 ]; then ctest_args+=(-LE slow); fi
@@ -74,7 +70,14 @@ else
 fi
 built=$(date +%s)
 rc=0
-ctest "${ctest_args[@]}" "$@" || rc=$?
+ctest "${ctest_args[@]}" -LE '^mpi$' "$@" || rc=$?
+# The mpi tests (their ranks are m2c processes under mpirun): Open MPI leaves about 120 KB of its
+# own allocations at MPI_Finalize, in components it has already unloaded, so LeakSanitizer can
+# neither name nor suppress them. Leak checking is off for these tests only; ASan's memory-error
+# checks and UBSan stay on.
+if ctest "${ctest_args[@]}" -N -L '^mpi$' "$@" | grep -q 'Total Tests: [1-9]'; then
+  ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0" ctest "${ctest_args[@]}" -L '^mpi$' "$@" || rc=$?
+fi
 end=$(date +%s)
 echo "[sanitized] build $((built - start)) s, tests $((end - built)) s, exit $rc" >&2
 exit "$rc"
