@@ -49,7 +49,7 @@ void map_backward(const float* g, const float* s, int64_t n, float* gx, D d) {
 enum class Saves { kNothing, kInput, kOutput };
 
 // Records a unary op whose derivative d is a function of the saved input or output (or of
-// nothing: d is then called with 0).
+// nothing: a constant).
 template <class F, class D>
 Var unary(const Var& a, const char* name, Saves saves, F f, D d) {
   M2C_CHECK(a.defined(), name, ": undefined input");
@@ -57,16 +57,9 @@ Var unary(const Var& a, const char* name, Saves saves, F f, D d) {
   // Capturing y (the output Tensor, not the Var) is cycle-free.
   Tensor s = saves == Saves::kInput ? a.data() : saves == Saves::kOutput ? y : Tensor();
   return autograd::make_result(y, name, {a}, [s, d](const Tensor& g, std::span<const Var> in) {
-    if (s.defined()) {
-      map_backward(g.data(), s.data(), g.numel(), gptr(in[0]), d);
-    } else {
-      const float c = d(0.f);
-      float* gx = gptr(in[0]);
-      const float* gp = g.data();
-      const int64_t n = g.numel();
-      M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-      for (int64_t i = 0; i < n; ++i) gx[i] += gp[i] * c;
-    }
+    // With nothing saved d ignores its argument: any n readable floats will do, g's own.
+    const float* sp = s.defined() ? s.data() : g.data();
+    map_backward(g.data(), sp, g.numel(), gptr(in[0]), d);
   });
 }
 
