@@ -29,9 +29,6 @@ std::shared_ptr<const std::vector<double>> stft_window(const StftConfig& c);
 // Validates n_fft / hop / win_length / pad_mode (one-line m2c::Error).
 void check_stft_config(const StftConfig& c);
 
-// Forward STFT driver: for each frame t (in parallel, disjoint per t), the windowed frame of y is
-// transformed in double and per_frame(t, freq) is called with the n_fft/2+1 double bins (still in
-// this thread's FFT buffer). Rounding to complex64 is the callback's job (round_c64 below).
 // Windowed frame t of y (centre padding per c) into `in` (n_fft doubles).
 inline void stft_load_frame(std::span<const float> y, const StftConfig& c, const double* w, int64_t t, double* in) {
   const int64_t n = static_cast<int64_t>(y.size());
@@ -60,25 +57,7 @@ inline void stft_load_frame(std::span<const float> y, const StftConfig& c, const
   }
 }
 
-template <class PerFrame>
-void stft_for_each_frame(std::span<const float> y, const StftConfig& c, PerFrame&& per_frame) {
-  check_stft_config(c);
-  const int64_t n = static_cast<int64_t>(y.size());
-  M2C_CHECK(n >= 1, "stft: empty signal");
-  const int64_t frames = stft_frames(n, c);
-  const std::shared_ptr<const std::vector<double>> wp = stft_window(c);
-  const double* w = wp->data();
-  const int nfft = c.n_fft;
-  M2C_PARALLEL_FOR
-  for (int64_t t = 0; t < frames; ++t) {
-    RealFft& fft = thread_real_fft(nfft);
-    stft_load_frame(y, c, w, t, fft.time());
-    fft.forward();
-    per_frame(t, static_cast<const std::complex<double>*>(fft.freq()));
-  }
-}
-
-// stft_for_each_frame in fixed blocks of `block` frames (parallel over blocks, disjoint per
+// The forward STFT in fixed blocks of `block` frames (parallel over blocks, disjoint per
 // block): begin(t0, t1), then per_frame(t, t - t0, freq) for t in [t0, t1) in order, then
 // end(t0, t1), all in one thread. Block boundaries do not depend on the thread count.
 template <class Begin, class PerFrame, class End>
@@ -105,6 +84,17 @@ void stft_for_each_frame_blocked(std::span<const float> y, const StftConfig& c, 
     }
     end(t0, t1);
   }
+}
+
+// Forward STFT driver: for each frame t (in parallel, disjoint per t), the windowed frame of y is
+// transformed in double and per_frame(t, freq) is called with the n_fft/2+1 double bins (still in
+// this thread's FFT buffer). Rounding to complex64 is the callback's job (round_c64 below).
+template <class PerFrame>
+void stft_for_each_frame(std::span<const float> y, const StftConfig& c, PerFrame&& per_frame) {
+  stft_for_each_frame_blocked(
+      y, c, 1, [](int64_t, int64_t) {},
+      [&](int64_t t, int, const std::complex<double>* freq) { per_frame(t, freq); },
+      [](int64_t, int64_t) {});
 }
 
 // Mel rows of `rows` magnitude rows (mag row r at mag + r * stride, fb.fb.cols values):
