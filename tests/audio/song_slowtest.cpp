@@ -115,7 +115,8 @@ TEST(AudioSong, Song240sAt7_5FpsIsBitIdenticalToThePinnedOutputOnOneAndTwoThread
                          0xab549e2dad65a491ull, 0x7ee53288f7add268ull, 0xd1ab92a732b2d450ull,
                          0x2d584251a4fe1383ull, 0x14650fb0739d0383ull, 0.060000000000000053, 0.0};
   const int before = num_threads();
-  for (int threads : {1, 2}) {
+  // In another flavor expect_hashes itself compares 1 with 2 threads: one pass is enough.
+  for (int threads : kPinnedFlavor ? std::vector<int>{1, 2} : std::vector<int>{before}) {
     set_num_threads(threads);
     expect_hashes("audio/synth_noise_bursts_120bpm.sr3840.wav", "bailando7.5", 240.0, bursts);
     expect_hashes("audio/blues_lincity_city_blues.sr3840.wav", "bailando7.5", 240.0, blues);
