@@ -2,7 +2,10 @@
 // backward, Adam) of a model after a warm-up, with the shapes of ../shared/bench/torch_*.py for
 // that size, printed as one JSON line. --compare-torch runs the matching PyTorch script in the
 // same invocation ("tuned" environment of ../shared/bench/README.md) and adds its median, its
-// peak RSS and the ratios (torch / ours: > 1 means m2c is faster / smaller).
+// peak RSS and the ratios (torch / ours: > 1 means m2c is faster / smaller). --rounds R repeats
+// (m2c, PyTorch passive, PyTorch active) R times, interleaved, so a drift of the machine's speed
+// hits both sides alike; the speed ratio reported is the median of the per-round ratios, and
+// every round's numbers are listed.
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
@@ -118,6 +121,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
       .option("steps", "S", "timed steps", false, "10")
       .option("warmup", "W", "untimed warm-up steps", false, "2")
       .option("seed", "N", "init and data seed", false, "0")
+      .option("rounds", "R", "interleaved rounds of m2c and PyTorch (with --compare-torch)", false, "1")
       .flag("compare-torch", "also run the PyTorch script (tuned environment) and print the ratios");
   if (!a.parse(argv)) {
     std::printf("%s", a.usage().c_str());
@@ -128,7 +132,9 @@ int bench_train_step(const std::vector<std::string>& argv) {
   Setup s = make_setup(model, size);
   if (a.get_int("batch") > 0) s.batch = a.get_int("batch");
   const int threads = a.get_int("threads"), steps = a.get_int("steps"), warmup = a.get_int("warmup");
-  M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0, "train-step: bad --threads/--steps/--warmup");
+  const int rounds = a.get_int("rounds");
+  M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0 && rounds >= 1,
+            "train-step: bad --threads/--steps/--warmup/--rounds");
   set_num_threads(threads);
 
   Rng rng(static_cast<uint64_t>(a.get_int("seed")));
@@ -165,43 +171,63 @@ int bench_train_step(const std::vector<std::string>& argv) {
     opt.step();
   };
   for (int i = 0; i < warmup; ++i) one_step();
-  std::vector<double> times;
-  for (int i = 0; i < steps; ++i) {
-    const double t0 = now_s();
-    one_step();
-    times.push_back(now_s() - t0);
-  }
+  auto time_m2c = [&] {
+    std::vector<double> times;
+    for (int i = 0; i < steps; ++i) {
+      const double t0 = now_s();
+      one_step();
+      times.push_back(now_s() - t0);
+    }
+    return 1e3 * median(times);
+  };
+  const bool compare = a.get_flag("compare-torch");
   nlohmann::json r;
   r["model"] = model;
   r["size"] = size;
   r["batch"] = B;
   r["threads"] = threads;
-  r["ms_per_step_median"] = 1e3 * median(times);
-  r["peak_rss_mb"] = peak_rss_mb();
   r["params"] = nn::param_count(ps);
   r["steps"] = steps;
   r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default";
-  if (a.get_flag("compare-torch")) {
-    // PyTorch "tuned" (../shared/bench/README.md) waits passively; some models run faster with
-    // spinning workers, so both are run and the faster one is the anchor.
+  if (compare) {
     if (const std::string w = blas_anchor_warning(); !w.empty()) r["anchor_warning"] = w;
-    nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), "PASSIVE");
-    const nlohmann::json t_active = run_torch(s, threads, steps, a.get_int("batch"), "ACTIVE");
-    if (!t.is_null() && t.contains("ms_median")) r["torch_ms_passive"] = t["ms_median"];
-    if (!t_active.is_null() && t_active.contains("ms_median")) {
-      r["torch_ms_active"] = t_active["ms_median"];
-      if (t.is_null() || !t.contains("ms_median") ||
-          t_active["ms_median"].get<double>() < t["ms_median"].get<double>())
-        t = t_active;
+  }
+  // PyTorch "tuned" (../shared/bench/README.md) waits passively; some models run faster with
+  // spinning workers, so both are run and the faster one is each round's anchor.
+  std::vector<double> ms, torch_ms, ratios;
+  nlohmann::json per_round = nlohmann::json::array(), torch_last;
+  for (int round = 0; round < (compare ? rounds : 1); ++round) {
+    ms.push_back(time_m2c());
+    if (!compare) break;
+    nlohmann::json rr;
+    rr["ms"] = ms.back();
+    nlohmann::json best;
+    for (const char* w : {"PASSIVE", "ACTIVE"}) {
+      const nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), w);
+      if (t.is_null() || !t.contains("ms_median")) continue;
+      rr[std::string("torch_ms_") + (w[0] == 'P' ? "passive" : "active")] = t["ms_median"];
+      if (best.is_null() || t["ms_median"].get<double>() < best["ms_median"].get<double>()) best = t;
     }
-    if (t.is_null() || !t.contains("ms_median")) {
+    if (!best.is_null()) {
+      torch_ms.push_back(best["ms_median"].get<double>());
+      ratios.push_back(torch_ms.back() / ms.back());
+      rr["speed_ratio"] = ratios.back();
+      torch_last = best;
+    }
+    per_round.push_back(rr);
+  }
+  r["ms_per_step_median"] = median(ms);
+  r["peak_rss_mb"] = peak_rss_mb();
+  if (compare) {
+    if (torch_last.is_null()) {
       r["torch"] = "unavailable (python3-torch missing or the script failed)";
     } else {
-      r["torch_ms_per_step_median"] = t["ms_median"];
-      r["torch_peak_rss_mb"] = t["maxrss_mib"];
-      r["torch_params"] = t["params"];
-      r["speed_ratio_torch_over_m2c"] = t["ms_median"].get<double>() / r["ms_per_step_median"].get<double>();
-      r["rss_ratio_torch_over_m2c"] = t["maxrss_mib"].get<double>() / r["peak_rss_mb"].get<double>();
+      r["torch_ms_per_step_median"] = median(torch_ms);
+      r["torch_peak_rss_mb"] = torch_last["maxrss_mib"];
+      r["torch_params"] = torch_last["params"];
+      r["speed_ratio_torch_over_m2c"] = median(ratios);
+      r["rss_ratio_torch_over_m2c"] = torch_last["maxrss_mib"].get<double>() / r["peak_rss_mb"].get<double>();
+      if (rounds > 1) r["rounds"] = per_round;
     }
   }
   std::printf("%s\n", r.dump().c_str());

@@ -28,8 +28,8 @@ ResConv1DBlock::ResConv1DBlock(int n_in, int n_state, int dilation, Rng& rng) {
   conv3 = nn::Conv1d(nn::Conv1dConfig{n_state, n_in, 1, 1, 0, 1, true}, rng);
 }
 
-Var ResConv1DBlock::forward(const Var& x) const {
-  return ops::add(x, conv3.forward(ops::relu(conv1.forward(ops::relu(x)))));
+Var ResConv1DBlock::forward(const Var& x, ops::ConvLayout layout) const {
+  return ops::add(x, conv3.forward(ops::relu(conv1.forward(ops::relu(x), layout)), layout));
 }
 
 void ResConv1DBlock::visit_params(const ParamVisitor& v, std::string_view prefix) {
@@ -47,9 +47,9 @@ Resnet1D::Resnet1D(int width, int depth, int growth, float m_conv, bool reverse,
   if (reverse) std::reverse(blocks.begin(), blocks.end());
 }
 
-Var Resnet1D::forward(const Var& x) const {
+Var Resnet1D::forward(const Var& x, ops::ConvLayout layout) const {
   Var h = x;
-  for (const auto& b : blocks) h = b.forward(h);
+  for (const auto& b : blocks) h = b.forward(h, layout);
   return h;
 }
 
@@ -380,5 +380,10 @@ static Tensor swap_last2(const Tensor& x) {
 
 Tensor ntc_to_nct(const Tensor& x) { return swap_last2(x); }
 Tensor nct_to_ntc(const Tensor& x) { return swap_last2(x); }
+Tensor ntc_to_cnt(const Tensor& x) {  // (N T, C) transposed
+  M2C_CHECK(x.ndim() == 3, "layout: expected a 3-d tensor, got ", x.shape().str());
+  const int64_t N = x.dim(0), T = x.dim(1), C = x.dim(2);
+  return swap_last2(x.reshape(Shape{1, N * T, C})).reshape(Shape{C, N, T});
+}
 
 }  // namespace m2c::models

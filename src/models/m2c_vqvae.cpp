@@ -95,9 +95,10 @@ Tensor M2cVqvae::normalise(const Tensor& music, const NormStats* stats) const {
   return out;
 }
 
+// h (D, B, T) in the encoder's kCNT layout; z_q comes back the same way.
 M2cVqvae::Quantised M2cVqvae::quantise(const Var& h, const Var& cb) const {
-  const int64_t B = h.dim(0), T = h.dim(2);
-  const Var ht = ops::permute(h, {0, 2, 1});  // (B, T, D)
+  const int64_t B = h.dim(1), T = h.dim(2);
+  const Var ht = ops::permute(h, {1, 2, 0});  // (B, T, D)
   ops::VqResult vq = ops::vector_quantize(ht, cb.data());
   const Var e = ops::embedding(cb, vq.codes);  // (B, T, D), gradient to the codebook
   Quantised q;
@@ -110,18 +111,21 @@ M2cVqvae::Quantised M2cVqvae::quantise(const Var& h, const Var& cb) const {
     q.commit = ops::mse_loss(ht, e.detach());
     q.codebook = ops::mse_loss(ht.detach(), e);
   }
-  q.z_q = ops::permute(vq.z_q, {0, 2, 1});
+  q.z_q = ops::permute(vq.z_q, {2, 0, 1});
   return q;
 }
 
 M2cOutput M2cVqvae::forward(const Tensor& music) {
   M2C_CHECK(music.defined() && music.ndim() == 3, "m2c.forward: music must be (B, T, ", cfg_.n_feat,
             "), got ", music.defined() ? music.shape().str() : std::string("undefined"));
-  const Var x(ntc_to_nct(normalise(music)));  // (B, F, T)
-  const Var h = enc_res.forward(enc_in.forward(x));
-  const Quantised q1 = quantise(head1.forward(h), codebook1);
-  const Quantised q2 = quantise(head2.forward(h), codebook2);
-  const Var y = dec_out.forward(dec_res.forward(dec_in.forward(ops::concat({q1.z_q, q2.z_q}, 1))));
+  // The convs run in (C, B, T) layout: a 30-frame window is too short for one GEMM per sample,
+  // and this layout lets every GEMM span the batch in place (ops::ConvLayout).
+  constexpr ops::ConvLayout kL = ops::ConvLayout::kCNT;
+  const Var x(ntc_to_cnt(normalise(music)));  // (F, B, T)
+  const Var h = enc_res.forward(enc_in.forward(x, kL), kL);
+  const Quantised q1 = quantise(head1.forward(h, kL), codebook1);
+  const Quantised q2 = quantise(head2.forward(h, kL), codebook2);
+  const Var y = dec_out.forward(dec_res.forward(dec_in.forward(ops::concat({q1.z_q, q2.z_q}, 0), kL), kL), kL);
   const Var rec = cfg_.rec_loss == "mse" ? ops::mse_loss(y, x) : ops::l1_loss(y, x);
   const Var commit = ops::add(q1.commit, q2.commit), cbl = ops::add(q1.codebook, q2.codebook);
   const Var vq = ops::add(ops::mul_scalar(commit, cfg_.commit), ops::mul_scalar(cbl, cfg_.codebook));
@@ -136,7 +140,7 @@ M2cOutput M2cVqvae::forward(const Tensor& music) {
   out.losses.add("perplexity2", u2.perplexity);
   out.losses.add("dead1", double(u1.dead));
   out.losses.add("dead2", double(u2.dead));
-  out.recon = ops::permute(y, {0, 2, 1});
+  out.recon = ops::permute(y, {1, 2, 0});
   out.codes1 = q1.codes;
   out.codes2 = q2.codes;
   return out;

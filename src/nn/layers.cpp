@@ -67,10 +67,11 @@ Conv1d::Conv1d(const Conv1dConfig& c, Rng& rng) : cfg(c) {
   if (c.bias) bias = uniform_param({c.out_channels}, b, rng);
 }
 
-Var Conv1d::forward(const Var& x) const {
-  M2C_CHECK(x.ndim() == 3 && x.dim(1) == cfg.in_channels, "Conv1d: input ", x.shape().str(),
-            " is not (N, ", cfg.in_channels, ", T)");
-  return ops::conv1d(x, weight, bias, {cfg.stride, cfg.padding, cfg.dilation});
+Var Conv1d::forward(const Var& x, ops::ConvLayout layout) const {
+  const bool cnt = layout == ops::ConvLayout::kCNT;
+  M2C_CHECK(x.ndim() == 3 && x.dim(cnt ? 0 : 1) == cfg.in_channels, "Conv1d: input ", x.shape().str(),
+            cnt ? " is not (" : " is not (N, ", cfg.in_channels, cnt ? ", N, T)" : ", T)");
+  return ops::conv1d(x, weight, bias, {cfg.stride, cfg.padding, cfg.dilation, layout});
 }
 
 void Conv1d::visit_params(const ParamVisitor& v, std::string_view prefix) {
@@ -88,11 +89,12 @@ ConvTranspose1d::ConvTranspose1d(const ConvTranspose1dConfig& c, Rng& rng) : cfg
   if (c.bias) bias = uniform_param({c.out_channels}, b, rng);
 }
 
-Var ConvTranspose1d::forward(const Var& x) const {
-  M2C_CHECK(x.ndim() == 3 && x.dim(1) == cfg.in_channels, "ConvTranspose1d: input ",
-            x.shape().str(), " is not (N, ", cfg.in_channels, ", T)");
+Var ConvTranspose1d::forward(const Var& x, ops::ConvLayout layout) const {
+  const bool cnt = layout == ops::ConvLayout::kCNT;
+  M2C_CHECK(x.ndim() == 3 && x.dim(cnt ? 0 : 1) == cfg.in_channels, "ConvTranspose1d: input ",
+            x.shape().str(), cnt ? " is not (" : " is not (N, ", cfg.in_channels, cnt ? ", N, T)" : ", T)");
   return ops::conv_transpose1d(x, weight, bias,
-                               {cfg.stride, cfg.padding, cfg.output_padding, cfg.dilation});
+                               {cfg.stride, cfg.padding, cfg.output_padding, cfg.dilation, layout});
 }
 
 void ConvTranspose1d::visit_params(const ParamVisitor& v, std::string_view prefix) {

@@ -21,6 +21,8 @@
 #include <cstring>
 #include <memory>
 #include <thread>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 #include "m2c/base/error.h"
@@ -190,6 +192,84 @@ void pack_b(bool tb, const float* B, int64_t ldb, int64_t j0, int64_t nc, int64_
   }
 }
 
+// The validity bits of an Im2colOperand: per tap k, bit l (l < L) set iff column l reads inside
+// its own sample (0 <= l % T + k d - p < T). Each tap's row is padded by 8 bytes for bits_at.
+struct Im2colBits {
+  std::vector<uint8_t> bits;
+  int64_t bytes_per_tap = 0;
+  void build(const Im2colOperand& im, int64_t L) {
+    bytes_per_tap = (L + 7) / 8 + 8;
+    bits.assign(static_cast<size_t>(im.K * bytes_per_tap), 0);
+    for (int64_t k = 0; k < im.K; ++k) {
+      const int64_t base = k * im.d - im.p;
+      uint8_t* b = bits.data() + k * bytes_per_tap;
+      for (int64_t l = 0; l < L; ++l) {
+        const int64_t t = l % im.T + base;
+        if (t >= 0 && t < im.T) b[l >> 3] = static_cast<uint8_t>(b[l >> 3] | (1u << (l & 7)));
+      }
+    }
+  }
+  const uint8_t* tap(int64_t k) const { return bits.data() + k * bytes_per_tap; }
+};
+
+// 32 validity bits starting at bit l.
+inline uint32_t bits_at(const uint8_t* b, int64_t l) {
+  uint64_t w;
+  std::memcpy(&w, b + (l >> 3), sizeof w);
+  return static_cast<uint32_t>(w >> (l & 7));
+}
+
+// pack_b for an implicit im2col operand: the same Bp as pack_b on the materialised matrix.
+// !tb: op(B) = col, rows p0 + k are (channel, tap) rows, columns j0 + ... are frames;
+// tb: op(B) = col^T, rows p0 + k are frames, columns j0 + ... are (channel, tap) rows.
+void pack_b_im2col(bool tb, const Im2colOperand& im, const Im2colBits& ib, int64_t j0, int64_t nc,
+                   int64_t p0, int64_t kc, float* Bp, int64_t pstride) {
+  auto row_src = [&](int64_t r) {  // col row r = (c, k) starts here; its bits
+    const int64_t c = r / im.K, k = r % im.K;
+    return std::pair<const float*, const uint8_t*>(im.x + c * im.ldx + k * im.d - im.p, ib.tap(k));
+  };
+  if (!tb) {
+    for (int64_t k = 0; k < kc; ++k) {
+      const auto [src, bits] = row_src(p0 + k);
+      for (int64_t jr = 0; jr < nc; jr += kNr) {
+        const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
+        const uint32_t m = bits_at(bits, j0 + jr);
+        float* d = Bp + jr / kNr * pstride + k * kNr;
+        _mm512_store_ps(d, _mm512_maskz_loadu_ps(lane_mask(nr) & __mmask16(m), src + j0 + jr));
+        _mm512_store_ps(d + 16, _mm512_maskz_loadu_ps(lane_mask(nr - 16) & __mmask16(m >> 16),
+                                                      src + j0 + jr + 16));
+      }
+    }
+    return;
+  }
+  for (int64_t jr = 0; jr < nc; jr += kNr) {  // 16 (channel, tap) rows at a time, transposed
+    const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
+    for (int h = 0; h < 2; ++h) {
+      const int rows = std::max(0, std::min(16, nr - 16 * h));
+      float* dst = Bp + jr / kNr * pstride + 16 * h;
+      const float* src[16];
+      const uint8_t* bits[16];
+      for (int i = 0; i < rows; ++i) std::tie(src[i], bits[i]) = row_src(j0 + jr + 16 * h + i);
+      int64_t k0 = 0;
+      for (; k0 + 16 <= kc; k0 += 16) {
+        __m512 r[16];
+        for (int i = 0; i < 16; ++i)
+          r[i] = i < rows ? _mm512_maskz_loadu_ps(__mmask16(bits_at(bits[i], p0 + k0)), src[i] + p0 + k0)
+                          : _mm512_setzero_ps();
+        transpose16(r);
+        for (int kk = 0; kk < 16; ++kk) _mm512_store_ps(dst + (k0 + kk) * kNr, r[kk]);
+      }
+      for (; k0 < kc; ++k0) {
+        float* d = dst + k0 * kNr;
+        const int64_t l = p0 + k0;
+        int i = 0;
+        for (; i < rows; ++i) d[i] = (bits[i][l >> 3] >> (l & 7)) & 1 ? src[i][l] : 0.f;
+        for (; i < 16; ++i) d[i] = 0.f;
+      }
+    }
+  }
+}
+
 // C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc : += alpha acc), acc = Ap^T Bp over kc.
 // Kept out of line: one call per kc-long loop costs nothing and keeps the tile loops small.
 __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict a,
@@ -338,6 +418,8 @@ struct GemmJob {
   int64_t lda;
   const float* B;
   int64_t ldb;
+  const Im2colOperand* im;  // B is this implicit im2col (B, ldb unused), or null
+  const Im2colBits* im_bits;
   float* C;
   int64_t ldc;
   float* Bp[2];
@@ -393,8 +475,12 @@ BlockInfo block_info(const GemmJob& j, int64_t b, int nt) {
 void run_pack(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t t) {
   const int64_t q = t / bi.groups, c = (t % bi.groups) * kBGroup * kNr;
   const int64_t p0 = kchunk_begin(j.K, q), kc = kchunk_begin(j.K, q + 1) - p0;
-  pack_b(j.tb, j.B, j.ldb, bi.jc + c, std::min(kBGroup * kNr, bi.nc - c), p0, kc,
-         j.Bp[b % 2] + p0 * bi.npan * kNr + c * kc, kNr * kc);
+  float* dst = j.Bp[b % 2] + p0 * bi.npan * kNr + c * kc;
+  const int64_t nc = std::min(kBGroup * kNr, bi.nc - c);
+  if (j.im)
+    pack_b_im2col(j.tb, *j.im, *j.im_bits, bi.jc + c, nc, p0, kc, dst, kNr * kc);
+  else
+    pack_b(j.tb, j.B, j.ldb, bi.jc + c, nc, p0, kc, dst, kNr * kc);
 }
 
 // Tile `task` of block b: the chunks in order, each packing op(A)(its rows, chunk) into this
@@ -464,9 +550,10 @@ void gemm_worker(GemmJob& j, int nt) {
 
 // C (M, N) = alpha op(A) op(B) + beta C. `par`: the OpenMP threads share the work in one
 // parallel region; otherwise the calling thread does it all (same bits either way).
+// im: B is that implicit im2col operand (B and ldb are ignored).
 void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
                  const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
-                 int64_t ldc) {
+                 int64_t ldc, const Im2colOperand* im = nullptr) {
   if (K == 0) {
     scale_c(M, N, beta, C, ldc);
     return;
@@ -484,6 +571,10 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
   j.lda = lda;
   j.B = B;
   j.ldb = ldb;
+  j.im = im;
+  thread_local Im2colBits im_bits;  // the caller's, shared by its team
+  if (im) im_bits.build(*im, tb ? K : N);
+  j.im_bits = &im_bits;
   j.C = C;
   j.ldc = ldc;
   j.nk = n_kchunks(K);
@@ -560,6 +651,32 @@ void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
   check_args(ta, tb, M, N, K, lda, ldb, ldc);
   if (M == 0 || N == 0) return;
   gemm_block(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+}
+
+void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, const float* A,
+                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc) {
+  const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
+  M2C_CHECK(col.x != nullptr && col.T >= 1 && col.K >= 1 && col.d >= 1 && col.p >= 0 &&
+                rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,
+            "gemm_im2col: bad operand (T=", col.T, " K=", col.K, " ldx=", col.ldx, ") for ", rows,
+            " x ", L);
+  check_args(false, trans_b, M, N, Kd, lda, trans_b ? Kd : N, ldc);
+  if (M == 0 || N == 0) return;
+#if M2C_GEMM_PACKED
+  packed_gemm(2.0 * M * N * Kd >= 4.0e6 && num_threads() > 1 && !in_parallel_region(), false,
+              trans_b, M, N, Kd, alpha, A, lda, nullptr, 0, beta, C, ldc, &col);
+#else
+  std::vector<float> m(static_cast<size_t>(rows * L));
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t base = r % col.K * col.d - col.p;
+    const float* src = col.x + r / col.K * col.ldx;
+    for (int64_t l = 0; l < L; ++l) {
+      const int64_t t = l % col.T + base;
+      m[r * L + l] = t >= 0 && t < col.T ? src[l + base] : 0.f;
+    }
+  }
+  gemm(false, trans_b, M, N, Kd, alpha, A, lda, m.data(), L, beta, C, ldc);
+#endif
 }
 
 void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,

@@ -41,6 +41,11 @@ TEST(Errors, ShapeMismatchesNameOpAndShapes) {
         conv_transpose1d(z({1, 3, 10}), z({2, 4, 3}), Var());
       },
       {"conv_transpose1d", "(1, 3, 10)", "(2, 4, 3)"});
+  expect_error(  // (C, N, T): the channel axis is 0
+      [] {
+        conv1d(z({1, 3, 10}), z({4, 3, 3}), Var(), {1, 0, 1, ConvLayout::kCNT});
+      },
+      {"conv1d", "(1, 3, 10)", "1 channels", "(4, 3, 3)"});
   expect_error(
       [] {
         attention(z({1, 4, 8}), z({1, 5, 8}), z({1, 4, 8}), Tensor(), {});

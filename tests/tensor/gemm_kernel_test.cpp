@@ -147,3 +147,51 @@ TEST(GemmKernel, PositionIndependent) {
 
 }  // namespace
 }  // namespace m2c::tensor
+
+namespace m2c::tensor {
+namespace {
+
+// gemm_im2col == gemm on the materialised im2col matrix, bit for bit, on 1 and 2 threads: both
+// operand sides, taps reaching across sample boundaries (dilated, padded), frame counts that are
+// not multiples of 16 or 32, several inner chunks and several packed B blocks, and x's rows
+// padded (ldx > L).
+TEST(GemmKernel, Im2colOperandEqualsMaterialised) {
+  struct Case {
+    int64_t C, N, T, K;
+    int d, p;
+    int64_t M;
+  };
+  for (const Case& c : {Case{7, 5, 30, 3, 1, 1, 13}, Case{200, 4, 30, 3, 9, 9, 20},
+                        Case{3, 9, 7, 3, 3, 3, 5}, Case{40, 11, 17, 5, 1, 2, 33},
+                        Case{180, 40, 30, 3, 1, 1, 64}, Case{2, 3, 1, 1, 1, 0, 3},
+                        Case{400, 64, 30, 3, 3, 3, 24}}) {  // last: 2 blocks of B
+    Rng rng(c.C * 131 + c.T);
+    const int64_t L = c.N * c.T, ldx = L + 3, rows = c.C * c.K;
+    const std::vector<float> x = rnd(c.C * ldx, rng);
+    std::vector<float> col(rows * L);
+    for (int64_t r = 0; r < rows; ++r)
+      for (int64_t l = 0; l < L; ++l) {
+        const int64_t t = l % c.T + r % c.K * c.d - c.p;
+        col[r * L + l] = t >= 0 && t < c.T ? x[r / c.K * ldx + l + r % c.K * c.d - c.p] : 0.f;
+      }
+    const Im2colOperand im{x.data(), ldx, c.T, c.K, c.d, c.p};
+    for (bool tb : {false, true}) {
+      const int64_t N = tb ? rows : L, Kd = tb ? L : rows;
+      const std::vector<float> A = rnd(c.M * Kd, rng), C0 = rnd(c.M * N, rng);
+      for (int threads : {1, 2}) {
+        const int prev = num_threads();
+        set_num_threads(threads);
+        std::vector<float> want = C0, got = C0;
+        gemm(false, tb, c.M, N, Kd, 1.f, A.data(), Kd, col.data(), L, 0.5f, want.data(), N);
+        gemm_im2col(tb, c.M, N, Kd, 1.f, A.data(), Kd, im, 0.5f, got.data(), N);
+        set_num_threads(prev);
+        EXPECT_EQ(0, std::memcmp(want.data(), got.data(), sizeof(float) * want.size()))
+            << "C " << c.C << " N " << c.N << " T " << c.T << " K " << c.K << " d " << c.d
+            << " p " << c.p << " tb " << tb << " threads " << threads;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace m2c::tensor

@@ -45,8 +45,8 @@ struct ResConv1DBlock {
   nn::Conv1d conv1, conv3;
   ResConv1DBlock() = default;
   ResConv1DBlock(int n_in, int n_state, int dilation, Rng& rng);
-  // x (N, C, T) -> (N, C, T)
-  Var forward(const Var& x) const;
+  // x (N, C, T) -> (N, C, T), or (C, N, T) -> (C, N, T) with kCNT
+  Var forward(const Var& x, ops::ConvLayout layout = ops::ConvLayout::kNCT) const;
   void visit_params(const ParamVisitor& v, std::string_view prefix);
 };
 
@@ -56,8 +56,8 @@ struct Resnet1D {
   std::vector<ResConv1DBlock> blocks;
   Resnet1D() = default;
   Resnet1D(int width, int depth, int growth, float m_conv, bool reverse, Rng& rng);
-  // x (N, C, T) -> (N, C, T)
-  Var forward(const Var& x) const;
+  // x (N, C, T) -> (N, C, T), or (C, N, T) -> (C, N, T) with kCNT
+  Var forward(const Var& x, ops::ConvLayout layout = ops::ConvLayout::kNCT) const;
   void visit_params(const ParamVisitor& v, std::string_view prefix);
 };
 
@@ -157,8 +157,9 @@ struct CodeUsage {
 // codes: any shape, values in [0, n_codes).
 CodeUsage code_usage(const IndexTensor& codes, int n_codes);
 
-// Layout helpers on plain Tensors: (N, T, C) <-> (N, C, T).
+// Layout helpers on plain Tensors: (N, T, C) <-> (N, C, T), and (N, T, C) -> (C, N, T).
 Tensor ntc_to_nct(const Tensor& x);
 Tensor nct_to_ntc(const Tensor& x);
+Tensor ntc_to_cnt(const Tensor& x);
 
 }  // namespace m2c::models

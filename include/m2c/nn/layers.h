@@ -5,6 +5,7 @@
 #pragma once
 
 #include "m2c/nn/module.h"
+#include "m2c/ops/ops.h"
 
 namespace m2c::nn {
 
@@ -101,8 +102,9 @@ struct Conv1d {
   Var weight, bias;
   Conv1d() = default;
   Conv1d(const Conv1dConfig& c, Rng& rng);
-  // x (N, in, T) -> (N, out, (T + 2 pad - dil (k - 1) - 1) / stride + 1)
-  Var forward(const Var& x) const;
+  // x (N, in, T) -> (N, out, (T + 2 pad - dil (k - 1) - 1) / stride + 1); with kCNT
+  // x (in, N, T) -> (out, N, .) (ops::ConvLayout).
+  Var forward(const Var& x, ops::ConvLayout layout = ops::ConvLayout::kNCT) const;
   void visit_params(const ParamVisitor& v, std::string_view prefix);
 };
 
@@ -135,7 +137,8 @@ struct ConvTranspose1d {
   ConvTranspose1d() = default;
   ConvTranspose1d(const ConvTranspose1dConfig& c, Rng& rng);
   // x (N, in, T) -> (N, out, (T - 1) stride - 2 pad + dil (k - 1) + output_padding + 1)
-  Var forward(const Var& x) const;
+  // kCNT as Conv1d.
+  Var forward(const Var& x, ops::ConvLayout layout = ops::ConvLayout::kNCT) const;
   void visit_params(const ParamVisitor& v, std::string_view prefix);
 };
 

@@ -100,23 +100,29 @@ Var transpose(const Var& a, int d0, int d1);                    // copy
 // Constant padding along one axis (zero pad along time by default).
 Var pad(const Var& a, int axis, int64_t before, int64_t after, float value = 0.f);
 
-// ---- convolutions (conv.cpp), NCT layout, PyTorch semantics ----
+// ---- convolutions (conv.cpp), PyTorch semantics ----
+// Activation layout: kNCT is PyTorch's (N, C, T); kCNT is (C, N, T), the whole batch side by
+// side along each channel row. Both give the same bits; kCNT saves the per-call gathers and
+// scatters around the GEMMs, which matters when T is short (the M2C music windows).
+enum class ConvLayout { kNCT, kCNT };
 struct Conv1dParams {
   int stride = 1;
   int padding = 0;
   int dilation = 1;
+  ConvLayout layout = ConvLayout::kNCT;
 };
 // x (N, Cin, T), w (Cout, Cin, K), b (Cout) or undefined ->
-// (N, Cout, (T + 2 pad - dil (K - 1) - 1) / stride + 1).
+// (N, Cout, (T + 2 pad - dil (K - 1) - 1) / stride + 1); in kCNT x (Cin, N, T) -> (Cout, N, .).
 Var conv1d(const Var& x, const Var& w, const Var& b, Conv1dParams p = {});
 struct ConvTranspose1dParams {
   int stride = 1;
   int padding = 0;
   int output_padding = 0;
   int dilation = 1;
+  ConvLayout layout = ConvLayout::kNCT;
 };
 // x (N, Cin, T), w (Cin, Cout, K), b (Cout) or undefined ->
-// (N, Cout, (T - 1) stride - 2 pad + dil (K - 1) + output_padding + 1).
+// (N, Cout, (T - 1) stride - 2 pad + dil (K - 1) + output_padding + 1); kCNT as conv1d.
 Var conv_transpose1d(const Var& x, const Var& w, const Var& b, ConvTranspose1dParams p = {});
 
 // ---- dropout (dropout.cpp) ----
