@@ -29,8 +29,10 @@
 #include "m2c/base/parallel.h"
 
 // GCC 12 flags the intentionally undefined vectors inside its own AVX-512 intrinsics (masked
-// loads, Eigen's GEBP kernel) as maybe-uninitialized: a false positive in a system header.
+// loads, the unpacks' `__m512 __Y = __Y` placeholder, Eigen's GEBP kernel) as (maybe-)
+// uninitialized, depending on where they are inlined: a false positive in a system header.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #if defined(__AVX512F__)
 #include <immintrin.h>
 #define M2C_GEMM_PACKED 1
