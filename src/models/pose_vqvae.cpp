@@ -29,10 +29,15 @@ PoseEncoder::PoseEncoder(int c_in, const PoseVqvaeConfig& c, Rng& rng) {
   out = nn::Conv1d(nn::Conv1dConfig{c.width, c.emb_width, 3, 1, 1, 1, true}, rng);
 }
 
+// Encoder and decoder run their convs in (C, N, T) layout (ops::ConvLayout::kCNT): the same bits
+// as NCT, with every conv GEMM spanning the batch in place and the stride-1 convs' im2col packed
+// by the GEMM. The layout changes only at their two ends.
+constexpr ops::ConvLayout kConvLayout = ops::ConvLayout::kCNT;
+
 Var PoseEncoder::forward(const Var& x) const {
-  Var h = x;
-  for (size_t i = 0; i < down.size(); ++i) h = res[i].forward(down[i].forward(h));
-  return out.forward(h);
+  Var h = ops::permute(x, {1, 0, 2});
+  for (size_t i = 0; i < down.size(); ++i) h = res[i].forward(down[i].forward(h, kConvLayout), kConvLayout);
+  return ops::permute(out.forward(h, kConvLayout), {1, 0, 2});
 }
 
 void PoseEncoder::visit_params(const ParamVisitor& v, std::string_view prefix) {
@@ -57,9 +62,9 @@ PoseDecoder::PoseDecoder(int c_out, const PoseVqvaeConfig& c, Rng& rng) {
 }
 
 Var PoseDecoder::forward(const Var& z) const {
-  Var h = in.forward(z);
-  for (size_t i = 0; i < up.size(); ++i) h = up[i].forward(res[i].forward(h));
-  return out.forward(h);
+  Var h = in.forward(ops::permute(z, {1, 0, 2}), kConvLayout);
+  for (size_t i = 0; i < up.size(); ++i) h = up[i].forward(res[i].forward(h, kConvLayout), kConvLayout);
+  return ops::permute(out.forward(h, kConvLayout), {1, 0, 2});
 }
 
 void PoseDecoder::visit_params(const ParamVisitor& v, std::string_view prefix) {
