@@ -1,5 +1,6 @@
 // conv1d / conv_transpose1d in ConvLayout::kCNT (C, N, T) must compute what kNCT (N, C, T) does:
-// values and the gradients of x, w and b bit for bit, on 1 and 2 threads, over strided, dilated,
+// values and the gradients of x, w and b bit for bit (with the packed AVX-512 GEMM, whose sums do
+// not depend on an element's position; to 1e-5 with Eigen), on 1 and 2 threads, over strided, dilated,
 // padded and 1-tap (no im2col) geometries, batches that split into several GEMM groups, and an
 // input used twice (gradients accumulate into a non-zero buffer). The one documented exception,
 // an accumulated 1-tap gradient whose GEMM sums more than one 512-deep chunk, is checked to float
@@ -55,7 +56,11 @@ Out run(const ConvFn& f, ConvLayout l, const Tensor& x, const Tensor& w, const T
 void expect_same_bits(const std::string& what, const std::vector<float>& a,
                       const std::vector<float>& b) {
   ASSERT_EQ(a.size(), b.size()) << what;
+#if defined(__AVX512F__)
   EXPECT_EQ(0, std::memcmp(a.data(), b.data(), sizeof(float) * a.size())) << what;
+#else
+  EXPECT_TRUE(m2c::testing::all_close(b, a, 1e-5, 1e-5, what.c_str()));
+#endif
 }
 
 // exact_dx false: dx only to float rounding (the documented exception).
