@@ -273,13 +273,14 @@ void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_
   const int64_t CK = Cs * g.K;
   const int64_t G = group_size(g.N, Tc), L = G * Tc;
   const Lay la = lay(g, R, Tc);
-  Tensor colG, aG = g.cnt ? Tensor() : Tensor::empty(Shape{R, L});
+  const bool in_place = g.cnt || G == 1;
+  Tensor colG, aG = in_place ? Tensor() : Tensor::empty(Shape{R, L});
   for (int64_t n0 = 0; n0 < g.N; n0 += G) {
     const int64_t gn = std::min(G, g.N - n0);
     const ColSource b = col_source(src, Cs, Ts, Tc, g, n0, gn, colG, L);
     const float* A = a + n0 * la.sample;
     int64_t lda = la.row;
-    if (!g.cnt) {
+    if (!in_place) {
       gather_samples(a, n0, gn, R, Tc, aG.data(), L);
       A = aG.data();
       lda = L;

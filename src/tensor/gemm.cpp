@@ -655,6 +655,14 @@ void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
   gemm_block(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
+#if M2C_GEMM_PACKED
+// Whether the packed kernel shares a product of this many flops with the OpenMP team: big enough,
+// a team to share with, and not already inside someone's parallel region.
+static bool packed_in_parallel(double flops) {
+  return flops >= 4.0e6 && num_threads() > 1 && !in_parallel_region();
+}
+#endif
+
 void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, const float* A,
                  int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc) {
   const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
@@ -665,8 +673,8 @@ void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, co
   check_args(false, trans_b, M, N, Kd, lda, trans_b ? Kd : N, ldc);
   if (M == 0 || N == 0) return;
 #if M2C_GEMM_PACKED
-  packed_gemm(2.0 * M * N * Kd >= 4.0e6 && num_threads() > 1 && !in_parallel_region(), false,
-              trans_b, M, N, Kd, alpha, A, lda, nullptr, 0, beta, C, ldc, &col);
+  packed_gemm(packed_in_parallel(2.0 * M * N * Kd), false, trans_b, M, N, Kd, alpha, A, lda, nullptr,
+              0, beta, C, ldc, &col);
 #else
   std::vector<float> m(static_cast<size_t>(rows * L));
   for (int64_t r = 0; r < rows; ++r) {
@@ -689,8 +697,7 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
 #if M2C_GEMM_PACKED
   // Packed kernel: no element's summation order depends on the split, so the work is shared
   // by whatever threads there are.
-  packed_gemm(flops >= 4.0e6 && num_threads() > 1 && !in_parallel_region(), ta, tb, M, N, K,
-              alpha, A, lda, B, ldb, beta, C, ldc);
+  packed_gemm(packed_in_parallel(flops), ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 #else
   // Eigen: the grid is a function of the shape only. Split the larger output dim into nblk parts
   // (aligned to 16 columns / 8 rows, each >= 64 wide), more parts for bigger products.
