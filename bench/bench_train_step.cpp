@@ -8,6 +8,7 @@
 // every round's numbers are listed.
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -80,9 +81,13 @@ Setup make_setup(const std::string& model, const std::string& size) {
 }
 
 // Runs the PyTorch script; returns its JSON line (null on failure).
+// The PyTorch scripts live in the workplace folder beside the clone, not in the project: the
+// comparison is optional and the only thing that reads that folder.
+std::string torch_script_dir() { return std::string(M2C_SOURCE_DIR) + "/../shared/bench/"; }
+
 nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_override,
                           const char* wait_policy) {
-  const std::string dir = std::string(M2C_SOURCE_DIR) + "/../shared/bench/";
+  const std::string dir = torch_script_dir();
   std::ostringstream cmd;
   cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=" << threads
       << " OPENBLAS_NUM_THREADS=" << threads << " OMP_WAIT_POLICY=" << wait_policy;
@@ -190,6 +195,10 @@ int bench_train_step(const std::vector<std::string>& argv) {
   r["steps"] = steps;
   r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default";
   if (compare) {
+    M2C_CHECK(std::filesystem::is_regular_file(torch_script_dir() + s.torch_script),
+              "--compare-torch needs the PyTorch scripts of ../shared/bench beside the source tree ('",
+              torch_script_dir(), s.torch_script, "' is missing); they are not part of the project: "
+              "run without --compare-torch for m2c's own figures");
     if (const std::string w = blas_anchor_warning(); !w.empty()) r["anchor_warning"] = w;
   }
   // PyTorch "tuned" (../shared/bench/README.md) waits passively; some models run faster with

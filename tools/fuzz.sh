@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # libFuzzer targets for every reader of outside bytes (tests/fuzz/fuzz_<reader>.cpp), built with
 # clang outside the main CMake build (into build-fuzz/, or $M2C_FUZZ_DIR) with
-# -fsanitize=fuzzer,address,undefined, seeded from ../shared/reference (and tests/data, configs/).
+# -fsanitize=fuzzer,address,undefined, seeded from tests/data (the reference outputs under tests/data/reference included) and configs/.
 #
 #   tools/fuzz.sh                     build all targets, run each for 60 s
 #   tools/fuzz.sh npy 600             build, run fuzz_npy for 600 s
@@ -16,7 +16,7 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-ref="${M2C_REFERENCE_DIR:-$here/../shared/reference}"
+ref="${M2C_REFERENCE_DIR:-$here/tests/data/reference}"
 out="${M2C_FUZZ_DIR:-$here/build-fuzz}"
 cxx="${CXX_FUZZ:-clang++}"
 targets=(npy pickle safetensors json_config audio)
@@ -80,11 +80,13 @@ build_target() {
 # Seeds: copies of reference files (small ones whole; libFuzzer's -max_len cuts big ones).
 seed_target() {
   local t="$1" d="$out/seeds/$t"
+  local seed_dirs=("$here/tests/data")  # holds the reference copy unless M2C_REFERENCE_DIR points elsewhere
+  case "$ref/" in "$here/tests/data/"*) ;; *) seed_dirs+=("$ref") ;; esac
   [ -d "$d" ] && return 0
   mkdir -p "$d"
   case "$t" in
-    npy) find "$ref" "$here/tests/data" -name '*.npy' ! -name '*.pkl.npy' -size -256k -exec cp -t "$d" {} + ;;
-    pickle) find "$ref/pickles" "$here/tests/data" \( -name '*.pkl' -o -name '*.pkl.npy' \) -size -512k -exec cp -t "$d" {} + ;;
+    npy) find "${seed_dirs[@]}" -name '*.npy' ! -name '*.pkl.npy' -size -256k -exec cp --backup=numbered -t "$d" {} + ;;
+    pickle) find "${seed_dirs[@]}" \( -name '*.pkl' -o -name '*.pkl.npy' \) -size -512k -exec cp --backup=numbered -t "$d" {} + ;;
     safetensors) find "$here/tests/data" -name '*.safetensors' -size -256k -exec cp -t "$d" {} + ;;
     json_config)
       find "$ref" "$here/configs" -name '*.json' -size -64k -exec cp --backup=numbered -t "$d" {} +

@@ -12,7 +12,7 @@ Writes, with numpy/scipy from Debian 12 (versions recorded in tests/data/eval/RE
     case and for rank-deficient ones (fewer samples than dimensions on either side).
   * kinetic_short_{motion,features}.npy: the kinetic features of 3-, 4- and 5-frame motions by
     a line-by-line transcription of Bailando's kinetic.py/utils.py formulas (which reproduces
-    ../shared/reference/metrics/features bit for bit, checked below before writing).
+    tests/data/reference/metrics/features bit for bit, checked below before writing).
 Seed 20240607.
 """
 import json
@@ -25,7 +25,7 @@ from scipy import linalg
 from scipy.ndimage import gaussian_filter
 
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "data", "eval")
-REF = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "reference",
+REF = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "data", "reference",
                    "metrics")
 rng = np.random.default_rng(20240607)
 

@@ -1,4 +1,4 @@
-// The Bailando feature pipeline against librosa 0.8.1's outputs in ../shared/reference/audio:
+// The Bailando feature pipeline against librosa 0.8.1's outputs in tests/data/reference/audio:
 // every clip at both rates, every stage and every intermediate stored there. Bounds are issue 9's:
 // MFCC <= 2e-3 abs, delta <= 1e-3, chroma <= 1e-4, onset envelope <= 1e-3, tempogram <= 1e-4,
 // intermediates <= 1e-5 relative to their maxima; beats, one-hot, tempo and tuning identical.

@@ -1,4 +1,4 @@
-// `m2c evaluate` end to end on the reference fixture (../shared/reference/metrics): the JSON
+// `m2c evaluate` end to end on the reference fixture (tests/data/reference/metrics): the JSON
 // keys and values of DESIGN §2, the printed table, the GT cache on a second run, and the
 // one-line errors for bad input.
 #include <gtest/gtest.h>

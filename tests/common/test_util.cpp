@@ -18,10 +18,10 @@ namespace fs = std::filesystem;
 
 std::string reference_dir() {
   const char* env = std::getenv("M2C_REFERENCE_DIR");
-  fs::path p = env ? fs::path(env) : fs::path(M2C_SOURCE_DIR) / ".." / "shared" / "reference";
+  fs::path p = env ? fs::path(env) : fs::path(M2C_SOURCE_DIR) / "tests" / "data" / "reference";
   if (!fs::is_directory(p)) {
     throw std::runtime_error("reference folder missing: " + p.string() +
-                             " (tests need ../shared/reference beside the source tree)");
+                             (env ? " (from $M2C_REFERENCE_DIR)" : " (part of the source tree: is the clone complete?)"));
   }
   return fs::weakly_canonical(p).string();
 }

@@ -1,4 +1,4 @@
-// Shared test helpers: locating ../shared/reference (tests fail loudly when a file is missing,
+// Shared test helpers: locating tests/data/reference (tests fail loudly when a file is missing,
 // never skip), scratch directories, and comparison helpers with per-case tolerances.
 #pragma once
 
@@ -10,7 +10,7 @@
 namespace m2c::testing {
 
 // Absolute path of the reference folder: $M2C_REFERENCE_DIR if set, else
-// <source>/../shared/reference. Throws (failing the test) if it does not exist.
+// <source>/tests/data/reference (the project's copy of the reference outputs). Throws (failing the test) if it does not exist.
 std::string reference_dir();
 // reference_dir()/rel; throws std::runtime_error naming the path when the file is missing.
 std::string reference_file(const std::string& rel);

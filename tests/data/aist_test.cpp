@@ -1,4 +1,4 @@
-// AIST++ readers (motion pickles from ../shared/reference/pickles, the bad ones rejected with a
+// AIST++ readers (motion pickles from tests/data/reference/pickles, the bad ones rejected with a
 // one-line error naming the file; split lists with whitespace stripping; NaN poses) and
 // `prepare` into the cache on a small synthetic corpus: joints equal FK of the pickles, a broken
 // motion / a listed-but-missing sequence / a missing song are reported by name while the rest is

@@ -1,4 +1,4 @@
-// Helpers shared by the eval tests: the reference metrics fixture (../shared/reference/metrics).
+// Helpers shared by the eval tests: the reference metrics fixture (tests/data/reference/metrics).
 #pragma once
 
 #include <nlohmann/json.hpp>

@@ -1,5 +1,5 @@
 // Kinetic and manual features against Bailando's own outputs on the reference fixture
-// (../shared/reference/metrics/features), plus the motion reader's validation.
+// (tests/data/reference/metrics/features), plus the motion reader's validation.
 #include "m2c/io/file.h"
 #include "m2c/eval/features.h"
 

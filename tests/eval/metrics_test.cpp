@@ -1,4 +1,4 @@
-// Normalisation, FID and diversity against Bailando's numbers (../shared/reference/metrics/
+// Normalisation, FID and diversity against Bailando's numbers (tests/data/reference/metrics/
 // expected.json, from the reference's own feature files) and scipy goldens (tests/data/eval).
 #include "m2c/eval/metrics.h"
 

@@ -1,4 +1,4 @@
-// .npy round trips, numpy-written files from ../shared/reference, and corrupt-file errors.
+// .npy round trips, numpy-written files from tests/data/reference, and corrupt-file errors.
 #include <gtest/gtest.h>
 
 #include <cmath>

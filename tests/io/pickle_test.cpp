@@ -1,4 +1,4 @@
-// The numpy pickle subset: every file of ../shared/reference/pickles loads or is rejected as its
+// The numpy pickle subset: every file of tests/data/reference/pickles loads or is rejected as its
 // MANIFEST.json says (arrays byte-equal to the expected .npy files), golden pickles of
 // tools/gen_pickle_fixtures.py (protocols 2-5) match their JSON description, the writer
 // round-trips and is byte-stable against a numpy-verified file, and hostile input (unknown
