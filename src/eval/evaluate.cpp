@@ -83,6 +83,7 @@ EvalResult evaluate_features(std::vector<SeqReport> pred, const std::vector<SeqF
     const Normalizer norm = fit_normalizer(g);
     for (int c = 0; c < g.dim; ++c) {
       if (norm.std[c] == 0.0f) {
+        ++(kin ? r.constant_gt_kinetic : r.constant_gt_geometric);
         warn(r, str_cat("GT ", tag, " feature ", c,
                         " is constant over the GT set (std 0): it is "
                         "divided by 1e-10, so any pred deviation in it dominates FID/Div"));
@@ -247,6 +248,8 @@ nlohmann::json result_json(const EvalResult& r, bool per_seq) {
   if (r.bas) j["bas"] = *r.bas;
   j["n_pred"] = r.n_pred;
   j["n_gt"] = r.n_gt;
+  j["constant_gt_kinetic"] = r.constant_gt_kinetic;
+  j["constant_gt_geometric"] = r.constant_gt_geometric;
   if (r.gt_div_k) j["gt_div_k"] = *r.gt_div_k;
   if (r.gt_div_g) j["gt_div_g"] = *r.gt_div_g;
   j["warnings"] = r.warnings;

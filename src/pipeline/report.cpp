@@ -82,6 +82,7 @@ std::string fmt_mean_std(const MeanStd& m, int prec) {
 io::Json metric_set_json(const MetricSet& m) {
   io::Json j = {{"fid_k", m.fid_k}, {"fid_g", m.fid_g}, {"div_k", m.div_k}, {"div_g", m.div_g}};
   if (m.bas) j["bas"] = *m.bas;
+  if (m.constant_gt_geometric >= 0) j["constant_gt_geometric"] = m.constant_gt_geometric;
   return j;
 }
 
@@ -94,6 +95,8 @@ MetricSet metric_set_from_json(const io::Json& j) {
   m.div_k = j["div_k"].get<double>();
   m.div_g = j["div_g"].get<double>();
   if (j.contains("bas") && j["bas"].is_number()) m.bas = j["bas"].get<double>();
+  if (j.contains("constant_gt_geometric") && j["constant_gt_geometric"].is_number_integer())
+    m.constant_gt_geometric = j["constant_gt_geometric"].get<int>();
   return m;
 }
 

@@ -162,7 +162,7 @@ MetricSet evaluate_pred_dir(const std::string& pred_dir, const EvalDirs& d) {
   eval::EvalConfig ec;
   ec.gt_diversity = false;
   const eval::EvalResult r = eval::evaluate_dirs(pred_dir, d.gt, d.music, ec);
-  MetricSet m{r.fid_k, r.fid_g, r.div_k, r.div_g, r.bas};
+  MetricSet m{r.fid_k, r.fid_g, r.div_k, r.div_g, r.bas, r.constant_gt_geometric};
   return m;
 }
 

@@ -53,6 +53,9 @@ struct EvalResult {
   double fid_k = 0, fid_g = 0, div_k = 0, div_g = 0;
   std::optional<double> gt_div_k, gt_div_g, bas;
   int64_t n_pred = 0, n_gt = 0;
+  // GT feature dimensions with std 0 over the GT set (normalised by 1e-10: a corpus that cannot
+  // measure them; each is also a warning).
+  int constant_gt_kinetic = 0, constant_gt_geometric = 0;
   std::vector<SeqReport> pred;        // sorted by file name
   std::vector<std::string> warnings;  // stated degenerate cases (also logged)
   int64_t cache_hits = 0, cache_misses = 0;

@@ -7,6 +7,7 @@
 // Shared steps (training a stage, generating a split, evaluating a folder) are exposed too.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -100,9 +101,25 @@ struct DemoConfig {
   }
 };
 
+// Whether a training stage ran to convergence: its val loss fell less than 2 % in the last epoch.
+struct StageConvergence {
+  std::string name;
+  int64_t epochs = 0;            // epochs with a val loss
+  double last_val = NAN;         // val loss of the last epoch
+  double last_drop = NAN;        // (previous - last) / previous, NAN with fewer than 2 epochs
+  bool converged() const { return std::isfinite(last_drop) && last_drop < 0.02; }
+};
+
 struct DemoResult {
   MetricSet model, gt, random, mismatched;
-  MetricSet reconstruction;  // diagnostic: GT test dances through the pose VQ-VAE (its ceiling)
+  MetricSet reconstruction;       // diagnostic: GT test dances through the pose VQ-VAE (its ceiling)
+  MetricSet recon_body_gt_root;   // diagnostic: the decoded body on the GT root path
+  MetricSet recon_gt_body_root;   // diagnostic: the GT body on the decoded root path
+  double recon_r2_up = NAN, recon_r2_down = NAN;  // R^2 of the decoded root-relative joints
+  // Generated dances classified by the corpus's nearest-centroid genre classifier (fit on the
+  // train split) vs the test song's genre (chance 1 / genres), and the same for the GT test dances.
+  double genre_accuracy = NAN, gt_genre_accuracy = NAN;
+  std::vector<StageConvergence> stages;
   double seconds = 0;
   std::string report_path;
 };

@@ -33,6 +33,7 @@ std::string fmt_mean_std(const MeanStd& m, int prec = 2);
 struct MetricSet {
   double fid_k = 0, fid_g = 0, div_k = 0, div_g = 0;
   std::optional<double> bas;
+  int constant_gt_geometric = -1;  // geometric GT features with std 0 (-1: not recorded)
 };
 io::Json metric_set_json(const MetricSet& m);
 MetricSet metric_set_from_json(const io::Json& j);  // throws naming a missing key
