@@ -1,7 +1,9 @@
-// File helpers: read_file, atomic_write (temp file + fsync + rename), make_dirs.
+// File helpers: read_file, atomic_write (temp file + fsync + rename), make_dirs, and the removal
+// of the temp files of killed writers.
 #include "m2c/io/file.h"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -88,6 +90,36 @@ void atomic_write(const std::string& path, std::span<const uint8_t> bytes) {
     ::unlink(tmp.c_str());
     throw Error(str_cat("cannot rename '", tmp, "' to '", path, "': ", std::strerror(e)));
   }
+}
+
+StaleTemps remove_stale_temps(const std::string& dir) {
+  StaleTemps out;
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) return out;
+  const pid_t self = ::getpid();
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const size_t at = name.rfind(".tmp.");
+    if (at == std::string::npos || at == 0 || !e.is_regular_file(ec)) continue;
+    const std::string digits = name.substr(at + 5);
+    if (digits.empty() || digits.size() > 9 ||
+        digits.find_first_not_of("0123456789") != std::string::npos)
+      continue;
+    const pid_t pid = static_cast<pid_t>(std::stol(digits));
+    if (pid <= 0) continue;  // kill(0 or -1, ...) would address process groups
+    const bool gone = pid == self || (::kill(pid, 0) != 0 && errno == ESRCH);
+    if (!gone) {
+      out.live.emplace_back(e.path().string(), pid);
+      continue;
+    }
+    std::error_code size_ec;
+    const auto size = e.file_size(size_ec);
+    if (std::filesystem::remove(e.path(), ec)) {
+      ++out.removed;
+      if (!size_ec) out.bytes += static_cast<int64_t>(size);
+    }
+  }
+  return out;
 }
 
 void atomic_write_text(const std::string& path, const std::string& text) {

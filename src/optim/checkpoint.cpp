@@ -53,13 +53,15 @@ void rng_from_ndarray(Rng& rng, const io::NdArray& a, const std::string& what) {
   rng.set_state(s);
 }
 
-void save_checkpoint(const std::string& path, const ParamList& params, Adam* opt,
-                     const TrainState& ts, const io::Json& config) {
+namespace {
+
+io::Safetensors checkpoint_tensors(const ParamList& params, Adam* opt, const TrainState& ts,
+                                   const io::Json& config) {
   io::Safetensors st;
   st.tensors = nn::state_dict(params);
   auto put = [&](const std::string& name, io::NdArray a) {
-    M2C_CHECK(st.tensors.emplace(name, std::move(a)).second, "save_checkpoint '", path,
-              "': duplicate tensor name '", name, "'");
+    M2C_CHECK(st.tensors.emplace(name, std::move(a)).second, "save_checkpoint: duplicate tensor name '",
+              name, "'");
   };
   if (opt) {
     opt->visit_state([&](const std::string& n, Tensor& t) { put(n, tensor_to_nd(t)); },
@@ -75,7 +77,19 @@ void save_checkpoint(const std::string& path, const ParamList& params, Adam* opt
   st.metadata["m2c.format"] = "checkpoint";
   st.metadata["m2c.version"] = M2C_VERSION;
   if (!config.is_null()) st.metadata["config"] = config.dump();
-  io::write_safetensors(path, st);
+  return st;
+}
+
+}  // namespace
+
+void save_checkpoint(const std::string& path, const ParamList& params, Adam* opt,
+                     const TrainState& ts, const io::Json& config) {
+  io::write_safetensors(path, checkpoint_tensors(params, opt, ts, config));
+}
+
+std::vector<uint8_t> checkpoint_bytes(const ParamList& params, Adam* opt, const TrainState& ts,
+                                      const io::Json& config) {
+  return io::serialize_safetensors(checkpoint_tensors(params, opt, ts, config));
 }
 
 io::Json load_checkpoint(const std::string& path, const ParamList& params, Adam* opt,

@@ -1,10 +1,12 @@
 // Whole-file reads and crash-safe writes. atomic_write() writes to "<path>.tmp.<pid>", fsyncs and
-// renames over <path>, so a killed process never leaves a torn file at <path>.
+// renames over <path>, so a killed process never leaves a torn file at <path> (only its temp
+// file, which remove_stale_temps() collects).
 #pragma once
 
 #include <cstdint>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace m2c::io {
@@ -17,5 +19,15 @@ void atomic_write_text(const std::string& path, const std::string& text);
 bool file_exists(const std::string& path);
 // Creates the directory and its parents; a no-op when it exists.
 void make_dirs(const std::string& path);
+
+// Removes the atomic_write temp files "<name>.tmp.<pid>" directly in `dir` whose writer is gone:
+// no process has that pid (kill(pid, 0) fails with ESRCH), or it is this process (a pid reused
+// from an earlier one; this process has no write in progress when it calls this). Temp files
+// of a running process are left and listed. A missing dir is no error.
+struct StaleTemps {
+  int64_t removed = 0, bytes = 0;  // files removed and their total size
+  std::vector<std::pair<std::string, int64_t>> live;  // (path, pid) of the ones left
+};
+StaleTemps remove_stale_temps(const std::string& dir);
 
 }  // namespace m2c::io

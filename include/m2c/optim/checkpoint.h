@@ -40,6 +40,9 @@ struct TrainState {
 // Writes path atomically. opt may be null (weights + state only).
 void save_checkpoint(const std::string& path, const ParamList& params, Adam* opt,
                      const TrainState& ts, const io::Json& config);
+// The bytes save_checkpoint writes (to write the same checkpoint to several files).
+std::vector<uint8_t> checkpoint_bytes(const ParamList& params, Adam* opt, const TrainState& ts,
+                                      const io::Json& config);
 
 struct CheckpointLoadOptions {
   bool strict = true;  // false: missing/unexpected parameter names are allowed (shapes still checked)
