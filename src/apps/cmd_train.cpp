@@ -37,6 +37,11 @@ int cmd_train(const std::vector<std::string>& argv) {
                               ? "runs/" + cp.stem().string()
                               : "runs/" + parent + "/" + cp.stem().string();
   const train::TrainRunResult r = train::train_run(cfg, out, args.get_flag("resume"));
+  if (r.loop.already_complete) {
+    std::printf("run %s: %s is complete (%lld steps, %lld epochs); nothing to train\n", r.run_dir.c_str(),
+                cfg.type().c_str(), static_cast<long long>(r.loop.steps), static_cast<long long>(r.loop.epoch));
+    return 0;
+  }
   std::printf("run %s: %s, %lld steps, %lld epochs, loss %.6g", r.run_dir.c_str(), cfg.type().c_str(),
               static_cast<long long>(r.loop.steps), static_cast<long long>(r.loop.epoch),
               r.loop.last_loss);

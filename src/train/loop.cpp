@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <csignal>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <functional>
@@ -83,6 +85,37 @@ void truncate_metrics(const std::string& path, int64_t step) {
   io::atomic_write_text(path, kept);
 }
 
+// Epochs whose checkpoint is kept as checkpoint_e<epoch>: every keep_every-th, and the first.
+bool kept_epoch(const LoopConfig& cfg, int64_t epoch) {
+  return cfg.keep_every > 0 && epoch >= 1 && (epoch % cfg.keep_every == 0 || epoch == 1);
+}
+
+constexpr const char* kKillEnv = "M2C_TEST_KILL_AFTER";
+
+// The test hook of loop.h: SIGKILL this process if $M2C_TEST_KILL_AFTER is "<point>:<epoch>".
+void test_kill_point(const char* point, int64_t epoch) {
+  const char* spec = std::getenv(kKillEnv);
+  if (spec && str_cat(point, ":", epoch) == spec) std::raise(SIGKILL);
+}
+
+std::string format_bytes(int64_t b) {
+  if (b < 1000000) return str_cat(b, " bytes");
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(1);
+  os << static_cast<double>(b) / 1e6 << " MB";
+  return os.str();
+}
+
+// Removes the temp files killed atomic writes left in the run dir, and says so.
+void remove_killed_temps(const std::string& run_dir) {
+  const io::StaleTemps t = io::remove_stale_temps(run_dir);
+  if (t.removed > 0)
+    log_info("removed ", t.removed, t.removed == 1 ? " temp file" : " temp files", " of killed writes (",
+             format_bytes(t.bytes), ") from '", run_dir, "'");
+  for (const auto& [path, pid] : t.live) log_warn("left '", path, "': its writer, process ", pid, ", is running");
+}
+
 std::string format_status(const LossTerms& t) {
   std::ostringstream os;
   os.precision(4);
@@ -150,7 +183,12 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   const int ranks = comm.size(), me = comm.rank();
   const bool dp = ranks > 1, root = comm.is_root();
   if (cfg.threads > 0) set_num_threads(cfg.threads);
-  if (root) io::make_dirs(run_dir);
+  if (root) {
+    io::make_dirs(run_dir);
+    remove_killed_temps(run_dir);
+    if (const char* k = std::getenv(kKillEnv))
+      log_warn(kKillEnv, "='", k, "' is set: this process kills itself at that point (a test hook)");
+  }
   const nn::ParamList params = task.params();
   optim::Adam opt(task.trainable_params(), cfg.optim);
   M2C_CHECK(!opt.params().empty(), "train ", task.type(), ": the model has no trainable parameters");
@@ -175,6 +213,25 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
     batch_in_epoch = it->second.to_i64().at(0);
     ts.extra.erase(it);
     task.load_state(ts.extra);
+    // m2c before issue 16 wrote checkpoint.safetensors first and copied it to checkpoint_e<N>
+    // after: a kill in between lost the snapshot for good. The checkpoint holds its bytes.
+    const std::string kept = epoch_checkpoint_path(run_dir, ts.epoch);
+    if (root && batch_in_epoch == 0 && kept_epoch(cfg, ts.epoch) && !io::file_exists(kept)) {
+      io::atomic_write(kept, io::read_file(ck));
+      log_info("wrote the missing kept snapshot '", kept, "' from '", ck, "' (epoch ", ts.epoch, ")");
+    }
+    if (ts.epoch >= cfg.epochs) {
+      log_info("run '", run_dir, "' is complete (epoch ", ts.epoch,
+               ts.epoch == cfg.epochs ? str_cat(" of ", cfg.epochs) : str_cat("; train.epochs is ", cfg.epochs),
+               "); nothing to train");
+      LoopResult done;
+      done.steps = ts.step;
+      done.epoch = ts.epoch;
+      done.already_complete = true;
+      done.ranks = ranks;
+      done.seconds = now_s() - t_start;
+      return done;
+    }
     if (root) truncate_metrics(metrics_path(run_dir), ts.step);
     log_info("resuming ", task.type(), " from '", ck, "' at step ", ts.step, ", epoch ", ts.epoch + 1,
              ", batch ", batch_in_epoch, dp ? str_cat(" on ", ranks, " ranks") : std::string());
@@ -254,13 +311,21 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
               " (the allreduce did not give every rank the same sum)");
   };
 
-  auto save = [&](int64_t epoch, int64_t batch) {
+  // keep: also the snapshot checkpoint_e<epoch>, written first (the same bytes), so a kill
+  // between the two leaves checkpoint.safetensors at its previous write: the resume redoes
+  // this epoch and writes both again.
+  auto save = [&](int64_t epoch, int64_t batch, bool keep) {
     check_replicas(ts.step);
     if (!root) return;
     ts.epoch = epoch;
     ts.extra = task.save_state();
     ts.extra[kBatchKey] = i64_scalar(batch);
-    optim::save_checkpoint(ck, params, &opt, ts, config);
+    const std::vector<uint8_t> bytes = optim::checkpoint_bytes(params, &opt, ts, config);
+    if (keep) {
+      io::atomic_write(epoch_checkpoint_path(run_dir, epoch), bytes);
+      test_kill_point("snapshot", epoch);
+    }
+    io::atomic_write(ck, bytes);
   };
 
   LoopResult res;
@@ -280,7 +345,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
     for (int64_t b = batch_in_epoch; b < nb; ++b) {
       if (cfg.max_steps > 0 && step >= cfg.max_steps) {
         ts.step = step;
-        save(epoch, b);
+        save(epoch, b, false);
         if (bar) bar->finish(str_cat("stopped at step ", step, " (max_steps)"));
         res.steps = step;
         res.epoch = epoch;
@@ -421,14 +486,8 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       }
       log_debug("epoch ", done, " val loss ", res.last_val_loss);
     }
-    if (done % cfg.checkpoint_every == 0 || done == cfg.epochs ||
-        (cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1))) {
-      save(done, 0);
-      if (root && cfg.keep_every > 0 && (done % cfg.keep_every == 0 || done == 1)) {
-        const auto bytes = io::read_file(ck);
-        io::atomic_write(epoch_checkpoint_path(run_dir, done), bytes);
-      }
-    }
+    if (done % cfg.checkpoint_every == 0 || done == cfg.epochs || kept_epoch(cfg, done))
+      save(done, 0, kept_epoch(cfg, done));
   }
   if (bar) bar->finish(format_status(last_terms));
   res.steps = step;

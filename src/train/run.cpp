@@ -262,7 +262,7 @@ TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool
   TrainRunResult r;
   r.run_dir = run_dir;
   r.loop = run_loop(*task, c.train, resolved, run_dir, resume, &comm);
-  if (resume && root) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
+  if (resume && root && !r.loop.already_complete) io::atomic_write_text(run_config_path(run_dir), resolved.dump(2) + "\n");
   return r;
 }
 

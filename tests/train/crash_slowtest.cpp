@@ -4,7 +4,9 @@
 // resumed with --resume (or restarted when no checkpoint exists yet) until it finishes. After
 // every kill each checkpoint*.safetensors on disk must load with its CRC verified (never torn),
 // and every finished run must hold bit-identical tensors (weights, Adam moments, RNG state, step)
-// to an uninterrupted run. A checkpoint damaged on disk is refused by --resume (CRC / size).
+// to an uninterrupted run, and every kept checkpoint_e<N>.safetensors of it, byte for byte; the
+// temp files the kills left are gone. A checkpoint damaged on disk is refused by --resume (CRC /
+// size).
 //
 // The m2c binary: $M2C_BIN, else $M2C_BUILD_DIR/m2c (ctest sets M2C_BUILD_DIR for layer tests).
 // $M2C_CRASH_SEED changes the kill schedule (default 20261212).
@@ -18,6 +20,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <set>
 #include <thread>
 
 #include "common/test_util.h"
@@ -101,11 +104,29 @@ int verify_checkpoints(const std::string& dir, const std::string& when) {
   return n;
 }
 
-bool has_checkpoint_temp(const std::string& dir) {
-  if (!fs::exists(dir)) return false;
-  for (const auto& e : fs::directory_iterator(dir))
-    if (e.path().filename().string().rfind("checkpoint.safetensors.tmp.", 0) == 0) return true;
-  return false;
+// Temp files of atomic writes in `dir` ("<name>.tmp.<pid>"); `checkpoints_only`: of checkpoint*.
+std::set<std::string> temps_in(const std::string& dir, bool checkpoints_only) {
+  std::set<std::string> out;
+  if (!fs::exists(dir)) return out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.find(".tmp.") != std::string::npos && (!checkpoints_only || name.rfind("checkpoint", 0) == 0))
+      out.insert(e.path().string());
+  }
+  return out;
+}
+
+bool has_checkpoint_temp(const std::string& dir) { return !temps_in(dir, true).empty(); }
+
+// The bytes of every kept checkpoint_e<N>.safetensors in `dir`, by name.
+std::map<std::string, std::vector<uint8_t>> kept_snapshots(const std::string& dir) {
+  std::map<std::string, std::vector<uint8_t>> out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("checkpoint_e", 0) == 0 && name.ends_with(".safetensors"))
+      out[name] = io::read_file(e.path().string());
+  }
+  return out;
 }
 
 std::map<std::string, io::NdArray> final_tensors(const std::string& dir) {
@@ -142,6 +163,8 @@ TEST(CrashSafeTraining, KilledRunsResumeToBitIdenticalWeights) {
       << io::read_text_file(root + "/ref.log");
   const double t_full = std::chrono::duration<double>(Clock::now() - t0).count();
   const auto want = final_tensors(ref);
+  const auto want_kept = kept_snapshots(ref);
+  ASSERT_EQ(want_kept.size(), 3u) << "kept snapshots of epochs 1, 2 and 4";
   ASSERT_GT(verify_checkpoints(ref, "reference"), 1);
 
   const char* seed_env = std::getenv("M2C_CRASH_SEED");
@@ -149,7 +172,8 @@ TEST(CrashSafeTraining, KilledRunsResumeToBitIdenticalWeights) {
   // Trials: "random" kills at uniform moments; "write" kills as soon as a checkpoint write began.
   // "early" kills within the first 10% (before the first checkpoint: a fresh restart).
   const std::vector<std::string> trials = {"early", "random", "write", "random", "write", "random", "write"};
-  int kills = 0, kills_mid_write = 0, resumes = 0, restarts = 0;
+  int kills = 0, kills_mid_write = 0, resumes = 0, restarts = 0, kept_compared = 0;
+  std::set<std::string> temps_left;
   for (size_t k = 0; k < trials.size(); ++k) {
     const std::string dir = str_cat(root, "/run", k), log = str_cat(root, "/run", k, ".log");
     const bool on_write = trials[k] == "write";
@@ -197,10 +221,21 @@ TEST(CrashSafeTraining, KilledRunsResumeToBitIdenticalWeights) {
       EXPECT_EQ(wait_child(c), 128 + SIGKILL);
       ++kills;
       if (hit_write && has_checkpoint_temp(dir)) ++kills_mid_write;  // the temp file was left mid-write
+      for (const auto& t : temps_in(dir, false)) temps_left.insert(t);
       verify_checkpoints(dir, str_cat("trial ", k, " after kill ", attempt + 1));
     }
     verify_checkpoints(dir, str_cat("trial ", k, " finished"));
     expect_identical(final_tensors(dir), want, str_cat("trial ", k, " (", trials[k], ")"));
+    const auto got_kept = kept_snapshots(dir);
+    EXPECT_EQ(got_kept.size(), want_kept.size()) << "trial " << k;
+    for (const auto& [name, bytes] : want_kept) {
+      auto it = got_kept.find(name);
+      EXPECT_TRUE(it != got_kept.end()) << "trial " << k << ": " << name << " is missing";
+      if (it == got_kept.end()) continue;
+      EXPECT_TRUE(it->second == bytes) << "trial " << k << ": " << name << " differs from the uninterrupted run's";
+      ++kept_compared;
+    }
+    EXPECT_TRUE(temps_in(dir, false).empty()) << "trial " << k << ": temp files of killed writes are left";
   }
   // A checkpoint damaged on disk (one flipped data byte, or cut short) is refused by --resume
   // with a clear one-line error naming the file, never loaded.
@@ -221,8 +256,9 @@ TEST(CrashSafeTraining, KilledRunsResumeToBitIdenticalWeights) {
     EXPECT_NE(err.find(how == "flip" ? "checksum mismatch" : "truncated"), std::string::npos) << how << ": " << err;
   }
   std::printf("[crash] uninterrupted run %.1f s; %d kills (%d during a checkpoint write), %d resumes, "
-              "%d fresh restarts; each finished run compared with the uninterrupted one\n",
-              t_full, kills, kills_mid_write, resumes, restarts);
+              "%d fresh restarts; each finished run compared with the uninterrupted one, and %d kept "
+              "snapshots byte for byte; %d temp files left by the kills\n",
+              t_full, kills, kills_mid_write, resumes, restarts, kept_compared, static_cast<int>(temps_left.size()));
   EXPECT_GE(kills, 8);
   EXPECT_GE(restarts, 1) << "no kill landed before the first checkpoint";
   EXPECT_GE(kills_mid_write, 1) << "no kill landed inside a checkpoint write";

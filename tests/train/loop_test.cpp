@@ -1,10 +1,15 @@
 // The generic training loop on a toy task (a 2-layer MLP with dropout regressing a fixed random
 // linear map, plus an extra "EMA" state): learning, metrics lines, checkpoint files, samplers,
-// schedules, and the bit-identical resume (stop after N steps, resume, compare after N + 5 with
-// an uninterrupted run).
+// schedules, the bit-identical resume (stop after N steps, resume, compare after N + 5 with
+// an uninterrupted run), kept snapshots restored on resume, temp files of killed writers removed,
+// and the resume of a finished run.
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -252,6 +257,115 @@ TEST(Loop, ResumeRejectsAChangedConfigOrMissingCheckpoint) {
   c3.epochs = 8;
   io::Json cfg3 = {{"type", "toy"}, {"train", io::to_json(c3)}};
   EXPECT_EQ(run_loop(t, c3, cfg3, dir, true).steps, 5);
+}
+
+TEST(Loop, ResumeWritesAMissingKeptSnapshot) {
+  LoopConfig c = toy_config();  // 6 epochs x 7 batches; kept snapshots at epochs 1, 2, 4, 6
+  const io::Json cfg = {{"type", "toy"}, {"train", io::to_json(c)}};
+  const std::string da = testing::scratch_dir("loop_keep_a");
+  ToyTask a(3);
+  run_loop(a, c, cfg, da, false);
+  for (int e : {1, 2, 4, 6}) EXPECT_TRUE(io::file_exists(epoch_checkpoint_path(da, e))) << e;
+  EXPECT_EQ(io::read_file(epoch_checkpoint_path(da, 6)), io::read_file(checkpoint_path(da)));
+
+  // A run of an older m2c killed after checkpoint.safetensors of epoch 4 and before its copy to
+  // checkpoint_e4: here stopped at the start of epoch 5 (max_steps) and the snapshot removed.
+  const std::string db = testing::scratch_dir("loop_keep_b");
+  {
+    ToyTask b(3);
+    LoopConfig cb = c;
+    cb.max_steps = 4 * 7;
+    run_loop(b, cb, cfg, db, false);
+  }
+  std::filesystem::remove(epoch_checkpoint_path(db, 4));
+  ToyTask b2(3);
+  run_loop(b2, c, cfg, db, true);
+  for (int e : {1, 2, 4, 6}) {
+    ASSERT_TRUE(io::file_exists(epoch_checkpoint_path(db, e))) << e;
+    EXPECT_EQ(io::read_file(epoch_checkpoint_path(db, e)), io::read_file(epoch_checkpoint_path(da, e))) << e;
+  }
+  EXPECT_EQ(weights(b2), weights(a));
+
+  // The same at the last epoch: the run is complete, the snapshot is written, nothing trained.
+  std::filesystem::remove(epoch_checkpoint_path(da, 6));
+  ToyTask a2(3);
+  const LoopResult r = run_loop(a2, c, cfg, da, true);
+  EXPECT_TRUE(r.already_complete);
+  EXPECT_TRUE(a2.steps_seen_.empty());
+  EXPECT_EQ(io::read_file(epoch_checkpoint_path(da, 6)), io::read_file(checkpoint_path(da)));
+}
+
+TEST(Loop, ResumeOfAFinishedRunChangesNothing) {
+  LoopConfig c = toy_config();
+  const io::Json cfg = {{"type", "toy"}, {"train", io::to_json(c)}};
+  const std::string dir = testing::scratch_dir("loop_done");
+  ToyTask a(3);
+  run_loop(a, c, cfg, dir, false);
+  const auto metrics = io::read_file(metrics_path(dir));
+  const auto ck = io::read_file(checkpoint_path(dir));
+  const auto mtime = std::filesystem::last_write_time(checkpoint_path(dir));
+  ToyTask b(12345);
+  const LoopResult r = run_loop(b, c, cfg, dir, true);
+  EXPECT_TRUE(r.already_complete);
+  EXPECT_FALSE(r.stopped_early);
+  EXPECT_EQ(r.steps, 6 * 7);
+  EXPECT_EQ(r.epoch, 6);
+  EXPECT_TRUE(b.steps_seen_.empty());
+  EXPECT_EQ(weights(b), weights(a)) << "the finished weights are loaded";
+  EXPECT_EQ(io::read_file(metrics_path(dir)), metrics);
+  EXPECT_EQ(io::read_file(checkpoint_path(dir)), ck);
+  EXPECT_EQ(std::filesystem::last_write_time(checkpoint_path(dir)), mtime);
+  // More epochs: not complete any more, training goes on.
+  LoopConfig more = c;
+  more.epochs = 7;
+  ToyTask b2(3);
+  const LoopResult r2 = run_loop(b2, more, {{"type", "toy"}, {"train", io::to_json(more)}}, dir, true);
+  EXPECT_FALSE(r2.already_complete);
+  EXPECT_EQ(r2.steps, 7 * 7);
+}
+
+TEST(Loop, ResumeRemovesTheTempFilesOfKilledWriters) {
+  LoopConfig c = toy_config();
+  c.max_steps = 3;
+  const io::Json cfg = {{"type", "toy"}, {"train", io::to_json(c)}};
+  const std::string dir = testing::scratch_dir("loop_temps");
+  ToyTask a(3);
+  run_loop(a, c, cfg, dir, false);
+  // Writers that are gone: a child that exited (and was waited for), and this process (a pid of
+  // an earlier process reused); one that runs: a child that sleeps until the end of the test.
+  const pid_t dead = ::fork();
+  ASSERT_GE(dead, 0);
+  if (dead == 0) ::_exit(0);
+  ASSERT_EQ(::waitpid(dead, nullptr, 0), dead);
+  const pid_t live = ::fork();
+  ASSERT_GE(live, 0);
+  if (live == 0) {
+    ::pause();
+    ::_exit(0);
+  }
+  const std::vector<std::string> gone = {str_cat(dir, "/checkpoint.safetensors.tmp.", dead),
+                                         str_cat(dir, "/checkpoint_e2.safetensors.tmp.", dead),
+                                         str_cat(dir, "/metrics.jsonl.tmp.", ::getpid())};
+  const std::vector<std::string> kept = {str_cat(dir, "/checkpoint.safetensors.tmp.", live),
+                                         dir + "/checkpoint.safetensors.tmp.12ab", dir + "/notes.txt"};
+  for (const auto& p : gone) io::atomic_write_text(p, std::string(100, 'x'));
+  for (const auto& p : kept) io::atomic_write_text(p, "x");
+  ::testing::internal::CaptureStderr();
+  LoopConfig c2 = c;
+  c2.max_steps = 5;
+  ToyTask b(3);
+  run_loop(b, c2, cfg, dir, true);
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  ::kill(live, SIGKILL);
+  ::waitpid(live, nullptr, 0);
+  for (const auto& p : gone) EXPECT_FALSE(io::file_exists(p)) << p;
+  for (const auto& p : kept) EXPECT_TRUE(io::file_exists(p)) << p;
+  EXPECT_NE(err.find(str_cat("removed 3 temp files of killed writes (300 bytes) from '", dir, "'")),
+            std::string::npos)
+      << err;
+  EXPECT_NE(err.find(str_cat("left '", kept[0], "': its writer, process ", live, ", is running")),
+            std::string::npos)
+      << err;
 }
 
 }  // namespace

@@ -27,6 +27,17 @@
 // --resume works with any N (every rank reads the checkpoint: a shared file system).
 // Validation is sharded the same way and its sums reduced. At each checkpoint the ranks check
 // that their weights are bit-identical.
+//
+// Kills (issue 16): at a kept epoch the snapshot checkpoint_e<N> is written before
+// checkpoint.safetensors, with the same bytes; a kill between the two leaves the checkpoint at
+// its previous write, and the resume redoes epoch N and writes both again (bit-identical). On
+// --resume a kept snapshot missing beside a checkpoint of that epoch (written by an older m2c
+// killed between its checkpoint and its copy) is written from the checkpoint. When it starts,
+// rank 0 removes the temp files that killed atomic writes left in the run dir (io::
+// remove_stale_temps) and logs how many and how large. --resume of a run whose checkpoint is at
+// train.epochs logs that it is complete and returns already_complete, training and writing
+// nothing. Test hook: M2C_TEST_KILL_AFTER=snapshot:<N> in the environment makes the process
+// SIGKILL itself right after writing checkpoint_e<N> (tests only).
 #pragma once
 
 #include <cstdint>
@@ -148,6 +159,7 @@ struct LoopResult {
   int64_t steps = 0;        // total steps done (incl. before a resume)
   int64_t epoch = 0;        // completed epochs
   bool stopped_early = false;  // max_steps reached
+  bool already_complete = false;  // --resume of a finished run: nothing trained or written
   double last_loss = 0;
   double last_val_loss = -1;  // -1: never validated
   double seconds = 0;
