@@ -208,6 +208,28 @@ void EmaCodebook::ema_apply(const float* sum_new, const float* cnt, const float*
   last.dk = std::sqrt(dk / double(K * D));
 }
 
+namespace {
+
+// Over the first n rows (D wide) of x and their codewords q: st += {sum x, sum x^2, sum (x - q)^2}.
+void add_moments(const float* x, const float* q, int64_t n, int64_t D, double* st) {
+  for (int64_t i = 0; i < n * D; ++i) {
+    const double v = x[i], e = x[i] - q[i];
+    st[0] += v;
+    st[1] += v * v;
+    st[2] += e * e;
+  }
+}
+
+// prenorm (std of every element) and fit (squared distance per row) from add_moments' sums
+// over `rows` rows of D.
+void set_batch_metrics(const double* st, int64_t rows, int64_t D, EmaCodebook::Metrics& m) {
+  const double n = static_cast<double>(rows * D), mean = st[0] / n;
+  m.prenorm = std::sqrt(std::max(0.0, st[1] - n * mean * mean) / n);
+  m.fit = st[2] / static_cast<double>(rows);
+}
+
+}  // namespace
+
 IndexTensor EmaCodebook::encode(const Tensor& z_e) const {
   const Tensor x = rows_of(z_e);
   M2C_CHECK(x.dim(1) == cfg.emb_width, "EmaCodebook: z_e ", z_e.shape().str(), " width is not ", cfg.emb_width);
@@ -234,14 +256,14 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
   const int64_t N = z_e.dim(0), D = z_e.dim(1), T = z_e.dim(2);
   const Var xt = ops::permute(z_e, {0, 2, 1});  // (N, T, D)
   const Tensor rows = xt.data().reshape(Shape{N * T, D});
-  const bool dp = training && shard && shard->active();
+  const bool sharded = shard && shard->active(), dp = training && sharded;
   const int64_t K = cfg.k_bins;
-  if (dp)
+  if (sharded)
     M2C_CHECK(shard->allreduce_sum && shard->owned >= 0 && shard->owned <= N && shard->sample0 >= 0 &&
                   shard->sample0 + shard->owned <= shard->global,
               "EmaCodebook: shard of ", shard->owned, " samples at ", shard->sample0, " of ", shard->global,
               " does not fit a batch of ", N);
-  const int64_t row0 = dp ? shard->sample0 * T : 0, owned = dp ? shard->owned * T : 0;
+  const int64_t row0 = sharded ? shard->sample0 * T : 0, owned = sharded ? shard->owned * T : 0;
   if (training && !init_) {
     M2C_CHECK(rng, "EmaCodebook: training needs an Rng (codebook initialisation)");
     if (dp) {  // k = random_rows of the global first batch
@@ -259,7 +281,7 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
   Result r;
   r.codes = vq.codes.reshape(Shape{N, T});
   r.commit = ops::mse_loss(xt, vq.z_q.detach());
-  {  // metrics: prenorm and fit (mean min distance)
+  if (!sharded) {  // metrics: prenorm and fit (mean min distance) of the batch
     const float* x = rows.data();
     double mean = 0, ss = 0, fit = 0;
     for (int64_t i = 0; i < N * T * D; ++i) mean += x[i];
@@ -274,8 +296,8 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
     r.z_q = ops::permute(vq.z_q, {0, 2, 1});
     M2C_CHECK(rng, "EmaCodebook: training needs an Rng (dead-code reset)");
     autograd::NoGradGuard ng;
-    // One allreduce of [per-code sums (K, D) | counts (K) | dead-code rows (K, D) | sum x, sum x^2,
-    // sum of squared distances] over the owned rows of every process.
+    // One allreduce of [per-code sums (K, D) | counts (K) | dead-code rows (K, D) | add_moments'
+    // sums] over the owned rows of every process.
     std::vector<double> buf(static_cast<size_t>(2 * K * D + K + 3), 0.0);
     double* sums = buf.data();
     double* cnt = sums + K * D;
@@ -288,14 +310,9 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
       const int64_t c = codes[i];
       M2C_CHECK(c >= 0 && c < K, "EmaCodebook: code ", c, " out of [0, ", K, ")");
       cnt[c] += 1.0;
-      for (int64_t d = 0; d < D; ++d) {
-        const double v = x[i * D + d], e = x[i * D + d] - q[i * D + d];
-        sums[c * D + d] += v;
-        st[0] += v;
-        st[1] += v * v;
-        st[2] += e * e;
-      }
+      for (int64_t d = 0; d < D; ++d) sums[c * D + d] += x[i * D + d];
     }
+    add_moments(x, q, owned, D, st);
     random_rows_partial(rows, row0, owned, shard->global * T, *rng, krand);
     shard->allreduce_sum(buf);
     std::vector<float> sum_f(static_cast<size_t>(K * D)), cnt_f(static_cast<size_t>(K)),
@@ -305,9 +322,7 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
       krand_f[i] = static_cast<float>(krand[i]);
     }
     for (int64_t j = 0; j < K; ++j) cnt_f[j] = static_cast<float>(cnt[j]);
-    const double n = static_cast<double>(shard->global * T * D), mean = st[0] / n;
-    last.prenorm = std::sqrt(std::max(0.0, st[1] - n * mean * mean) / n);
-    last.fit = st[2] / static_cast<double>(shard->global * T);
+    set_batch_metrics(st, shard->global * T, D, last);
     ema_apply(sum_f.data(), cnt_f.data(), krand_f.data());
   } else if (training) {
     r.z_q = ops::permute(vq.z_q, {0, 2, 1});  // straight-through to the encoder
@@ -317,6 +332,12 @@ EmaCodebook::Result EmaCodebook::forward(const Var& z_e, bool training, Rng* rng
     ema_update(rows, vq.codes.reshape(Shape{N * T}), k_rand);
   } else {
     r.z_q = Var(ntc_to_nct(vq.z_q.data()));
+    if (sharded) {
+      std::vector<double> st(3, 0.0);
+      add_moments(rows.data(), vq.z_q.data().data(), owned, D, st.data());
+      shard->allreduce_sum(st);
+      set_batch_metrics(st.data(), shard->global * T, D, last);
+    }
   }
   return r;
 }
@@ -343,16 +364,22 @@ bool EmaCodebook::import_state(const std::map<std::string, io::NdArray>& in, con
 
 // ---------------------------------------------------------------- statistics and layout
 
-CodeUsage code_usage(const IndexTensor& codes, int n_codes) {
+namespace {
+
+// Counts of codes[0, n) into u.counts (n_codes entries).
+void count_codes(const IndexTensor& codes, int64_t n, int n_codes, CodeUsage& u) {
   M2C_CHECK(n_codes >= 1, "code_usage: n_codes must be >= 1, got ", n_codes);
-  CodeUsage u;
   u.counts.assign(n_codes, 0);
-  for (int64_t i = 0; i < codes.numel(); ++i) {
+  for (int64_t i = 0; i < n; ++i) {
     const int64_t c = codes.data()[i];
     M2C_CHECK(c >= 0 && c < n_codes, "code_usage: code ", c, " out of [0, ", n_codes, ")");
     ++u.counts[c];
   }
-  const double n = static_cast<double>(codes.numel());
+}
+
+// entropy, perplexity, used and dead from u.counts over n codes.
+void usage_from_counts(int64_t total, CodeUsage& u) {
+  const double n = static_cast<double>(total);
   for (int64_t c : u.counts) {
     if (c > 0) {
       ++u.used;
@@ -363,6 +390,29 @@ CodeUsage code_usage(const IndexTensor& codes, int n_codes) {
     }
   }
   u.perplexity = std::exp(u.entropy);
+}
+
+}  // namespace
+
+CodeUsage code_usage(const IndexTensor& codes, int n_codes) {
+  CodeUsage u;
+  count_codes(codes, codes.numel(), n_codes, u);
+  usage_from_counts(codes.numel(), u);
+  return u;
+}
+
+CodeUsage code_usage(const IndexTensor& codes, int n_codes, const Shard& shard) {
+  if (!shard.active()) return code_usage(codes, n_codes);
+  const int64_t B = codes.shape().empty() ? 0 : codes.shape()[0];
+  M2C_CHECK(B > 0 && shard.allreduce_sum && shard.owned >= 0 && shard.owned <= B,
+            "code_usage: shard of ", shard.owned, " samples does not fit codes ", codes.shape().str());
+  const int64_t per = codes.numel() / B;
+  CodeUsage u;
+  count_codes(codes, shard.owned * per, n_codes, u);
+  std::vector<double> cnt(u.counts.begin(), u.counts.end());
+  shard.allreduce_sum(cnt);
+  for (int c = 0; c < n_codes; ++c) u.counts[c] = static_cast<int64_t>(cnt[c]);
+  usage_from_counts(shard.global * per, u);
   return u;
 }
 

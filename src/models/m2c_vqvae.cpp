@@ -115,7 +115,7 @@ M2cVqvae::Quantised M2cVqvae::quantise(const Var& h, const Var& cb) const {
   return q;
 }
 
-M2cOutput M2cVqvae::forward(const Tensor& music) {
+M2cOutput M2cVqvae::forward(const Tensor& music, const Shard& shard) {
   M2C_CHECK(music.defined() && music.ndim() == 3, "m2c.forward: music must be (B, T, ", cfg_.n_feat,
             "), got ", music.defined() ? music.shape().str() : std::string("undefined"));
   // The convs run in (C, B, T) layout: a 30-frame window is too short for one GEMM per sample,
@@ -135,7 +135,7 @@ M2cOutput M2cVqvae::forward(const Tensor& music) {
   out.losses.add("recons", rec.item());
   out.losses.add("commit", commit.item());
   out.losses.add("codebook", cbl.item());
-  const CodeUsage u1 = code_usage(q1.codes, cfg_.n_codes), u2 = code_usage(q2.codes, cfg_.n_codes);
+  const CodeUsage u1 = code_usage(q1.codes, cfg_.n_codes, shard), u2 = code_usage(q2.codes, cfg_.n_codes, shard);
   out.losses.add("perplexity1", u1.perplexity);
   out.losses.add("perplexity2", u2.perplexity);
   out.losses.add("dead1", double(u1.dead));

@@ -467,6 +467,8 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
         }
         items += hi - lo;
       }
+      // Batch statistics (prenorm, code usage) come back from a sharded step as the global
+      // batch's value on every rank, so weighting by owned items gives the one-process sum.
       if (dp) {  // the sums of every rank (same keys in the same order on each)
         std::vector<double> vb;
         for (const auto& k : keys) vb.push_back(acc[k]);

@@ -92,9 +92,12 @@ class PoseVqvaeTask : public Task {
     return {out.losses.total, drop_total(out.losses)};
   }
   LossTerms val_step(std::span<const int64_t> idx, Rng& rng) override {
+    return val_step_shard(idx, models::Shard{}, rng);
+  }
+  LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& shard, Rng& rng) override {
     autograd::NoGradGuard g;
     model_.eval();
-    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(val_, idx)}, rng);
+    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(val_, idx), shard}, rng);
     model_.train();
     return with_loss(out.losses);
   }
@@ -191,15 +194,18 @@ class M2cTask : public Task {
   nn::ParamList params() override { return model_.params(); }
   int64_t train_size() const override { return static_cast<int64_t>(train_items_.size()); }
   int64_t val_size() const override { return static_cast<int64_t>(val_items_.size()); }
-  StepOutput train_step(std::span<const int64_t> idx, const StepInfo&, Rng&) override {
+  StepOutput train_step(std::span<const int64_t> idx, const StepInfo& info, Rng&) override {
     model_.train();
-    models::M2cOutput out = model_.m2c->forward(batch(train_, train_items_, idx));
+    models::M2cOutput out = model_.m2c->forward(batch(train_, train_items_, idx), info.shard);
     return {out.losses.total, drop_total(out.losses)};
   }
-  LossTerms val_step(std::span<const int64_t> idx, Rng&) override {
+  LossTerms val_step(std::span<const int64_t> idx, Rng& rng) override {
+    return val_step_shard(idx, models::Shard{}, rng);
+  }
+  LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& shard, Rng&) override {
     autograd::NoGradGuard g;
     model_.eval();
-    models::M2cOutput out = model_.m2c->forward(batch(val_, val_items_, idx));
+    models::M2cOutput out = model_.m2c->forward(batch(val_, val_items_, idx), shard);
     model_.train();
     return with_loss(out.losses);
   }

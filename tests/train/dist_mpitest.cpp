@@ -1,5 +1,5 @@
 // Data-parallel training end to end (issue #8): `mpirun -np 2 build/m2c train` on the tiny pose
-// VQ-VAE and the tiny SM-GPT (configs/tiny, a few steps on the small synthetic cache of
+// VQ-VAE, the tiny M2C and the tiny SM-GPT (configs/tiny, a few steps on the small synthetic cache of
 // synth_runs.h) gives the loss trajectory, the validation losses and the final weights (and EMA
 // statistics, Adam moments) of the single-process run with the same global batch, to float
 // round-off; --resume continues a run with another number of ranks.
@@ -14,6 +14,13 @@
 //   the attention key biases (and their moments) have an exact gradient of 0 (softmax ignores a
 //   per-row shift): they move by Adam-normalised round-off in both runs (update = lr m / sqrt(v)
 //   is scale-free), so they are only bounded by Adam's step size, 2 lr steps.
+// Every validation figure (val_*, the prenorm and code statistics included) is also compared
+// relative to its own size, |a - b| <= 1e-6 |a| (batch statistics are formed from sums reduced
+// over the ranks, so they are the one-process figures to round-off): on the trained pose VQ-VAE
+// runs, and on M2C and SM-GPT runs with lr 0 (identical weights). Trained, the SM-GPT's val_kl (a
+// small difference of O(1) terms) carries the weights' 2e-6 round-off as 1.5e-5 of itself, and
+// M2C weights drift apart by 1e-4 relative within 3 steps although one step from the same
+// weights agrees to 3e-7: its second step amplifies the first step's round-off about 1000x.
 // The measured maxima are printed as [dist] lines.
 #include <gtest/gtest.h>
 
@@ -146,6 +153,41 @@ Worst compare_runs(const std::string& a, const std::string& b) {
   return w;
 }
 
+// Every val_* key of the validation lines of run b against run a, relative to |a|.
+void expect_same_validation(const std::string& a, const std::string& b, const std::string& what,
+                            double bound = 1e-6) {
+  const auto la = metric_lines(a), lb = metric_lines(b);
+  double worst = 0;
+  std::string at;
+  int64_t lines = 0, keys = 0;
+  for (size_t i = 0; i < la.size() && i < lb.size(); ++i) {
+    if (la[i].value("split", "") != "val") continue;
+    ++lines;
+    EXPECT_EQ(lb[i].value("split", ""), "val") << what << ": line " << i + 1;
+    for (const io::Json* j : {&la[i], &lb[i]}) {
+      for (auto it = j->begin(); it != j->end(); ++it) {
+        if (it.key().rfind("val_", 0) != 0) continue;
+        EXPECT_TRUE(la[i].contains(it.key()) && lb[i].contains(it.key()))
+            << what << ": line " << i + 1 << " has '" << it.key() << "' in one run only";
+      }
+    }
+    for (auto it = la[i].begin(); it != la[i].end(); ++it) {
+      if (it.key().rfind("val_", 0) != 0 || !lb[i].contains(it.key())) continue;
+      ++keys;
+      const double x = it.value().get<double>(), y = lb[i][it.key()].get<double>();
+      const double d = x == y ? 0.0 : std::fabs(x - y) / std::fabs(x);
+      if (d > worst || std::isnan(d)) {
+        worst = d;
+        at = str_cat("line ", i + 1, " '", it.key(), "' ", x, " vs ", y);
+      }
+    }
+  }
+  std::printf("[dist] %s: %lld val_* figures on %lld validation lines, max relative difference %.3g (%s)\n",
+              what.c_str(), static_cast<long long>(keys), static_cast<long long>(lines), worst, at.c_str());
+  EXPECT_GT(lines, 0) << what << ": no validation line";
+  EXPECT_LE(worst, bound) << what << ": " << at;
+}
+
 void expect_same_run(const std::string& a, const std::string& b, const std::string& what, Bound bound) {
   const Worst w = compare_runs(a, b);
   const RunConfig c = load_run_dir_config(a);
@@ -175,6 +217,7 @@ TEST(DistTrain, PoseVqvaeTwoRanksEqualsOneProcessAndResumesWithAnyRanks) {
   ASSERT_EQ(metric_lines(root + "/one").size(), 5u) << "expected 4 steps + 1 validation";
   train(2, cfg, sets, root + "/two");
   expect_same_run(root + "/one", root + "/two", "pose_vqvae 1 process vs 2 ranks", kRoundOff);
+  expect_same_validation(root + "/one", root + "/two", "pose_vqvae 1 process vs 2 ranks");
   // Stop mid-epoch on 2 ranks, finish in one process; and the other way round on 3 ranks.
   auto with = [&](const std::string& s) {
     auto v = sets;
@@ -184,9 +227,24 @@ TEST(DistTrain, PoseVqvaeTwoRanksEqualsOneProcessAndResumesWithAnyRanks) {
   train(2, cfg, with("train.max_steps=2"), root + "/r21");
   train(0, cfg, with("train.max_steps=0"), root + "/r21", true);
   expect_same_run(root + "/one", root + "/r21", "pose_vqvae 2 ranks to step 2, resumed in 1 process", kRoundOff);
+  expect_same_validation(root + "/one", root + "/r21", "pose_vqvae 2 ranks to step 2, resumed in 1 process");
   train(0, cfg, with("train.max_steps=2"), root + "/r13");
   train(3, cfg, with("train.max_steps=0"), root + "/r13", true);
   expect_same_run(root + "/one", root + "/r13", "pose_vqvae 1 process to step 2, resumed on 3 ranks", kRoundOff);
+  expect_same_validation(root + "/one", root + "/r13", "pose_vqvae 1 process to step 2, resumed on 3 ranks");
+}
+
+TEST(DistTrain, M2cTwoRanksEqualsOneProcessOnEveryFigure) {
+  const std::string root = testing::scratch_dir("dist_m2c");
+  // Batches of 7 (shards 4 + 3); the code perplexities and dead counts are batch statistics.
+  // lr 0: the figures of the same weights (see the file comment).
+  const std::vector<std::string> sets = {"data.cache=" + synth_cache(), "train.epochs=1", "train.batch_size=7",
+                                         "train.log_every=1", "train.val_batches=2", "train.optim.lr=0"};
+  const std::string cfg = tiny("m2c.json");
+  train(0, cfg, sets, root + "/one");
+  train(2, cfg, sets, root + "/two");
+  expect_same_run(root + "/one", root + "/two", "m2c (lr 0) 1 process vs 2 ranks", kRoundOff);
+  expect_same_validation(root + "/one", root + "/two", "m2c (lr 0) 1 process vs 2 ranks");
 }
 
 TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
@@ -203,6 +261,12 @@ TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
   train(0, cfg, sets, root + "/one");
   train(2, cfg, sets, root + "/two");
   expect_same_run(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks", kRoundOff);
+  expect_same_validation(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks", 1e-4);
+  auto frozen = sets;
+  frozen.push_back("train.optim.lr=0");
+  train(0, cfg, frozen, root + "/one_lr0");
+  train(2, cfg, frozen, root + "/two_lr0");
+  expect_same_validation(root + "/one_lr0", root + "/two_lr0", "smgpt (lr 0) 1 process vs 2 ranks");
   // A sharded run that ignored the global sample index would differ: the dropout masks and the
   // residual-sampling noise are per sample, so check they are really on (the test can fail).
   const RunConfig c = load_run_dir_config(root + "/one");

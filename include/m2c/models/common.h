@@ -101,10 +101,11 @@ class EmaCodebook {
   // z_e (N, D, T). Training (requires rng): on the first call the codebook is initialised from
   // the batch (init_from); the codes are found with the current k, then the EMA update runs
   // (Bailando's order, so the outputs of a step use the codebook before its update).
-  // With an active shard (training only), z_e holds the shard's samples: the first-batch rows,
-  // the dead-code rows and the EMA sums/counts are those of the global batch (one allreduce per
+  // With an active shard, z_e holds the shard's samples. Training: the first-batch rows, the
+  // dead-code rows and the EMA sums/counts are those of the global batch (one allreduce per
   // step, plus one at initialisation), so every process ends with the codebook and statistics
-  // the single-process run has (to float round-off in k_sum; counts are exact).
+  // the single-process run has (to float round-off in k_sum; counts are exact). In both modes
+  // `last.prenorm` and `last.fit` are the global batch's (eval: one allreduce of 3 sums).
   Result forward(const Var& z_e, bool training, Rng* rng, const Shard* shard = nullptr);
   // Nearest codes of z_e (N, D, T) -> (N, T), no update.
   IndexTensor encode(const Tensor& z_e) const;
@@ -156,6 +157,10 @@ struct CodeUsage {
 };
 // codes: any shape, values in [0, n_codes).
 CodeUsage code_usage(const IndexTensor& codes, int n_codes);
+// The usage of the global batch when codes (B, ...) are a data-parallel shard's: the counts of
+// its first shard.owned samples, summed over the processes (one allreduce). An inactive shard:
+// code_usage(codes, n_codes).
+CodeUsage code_usage(const IndexTensor& codes, int n_codes, const Shard& shard);
 
 // Layout helpers on plain Tensors: (N, T, C) <-> (N, C, T), and (N, T, C) -> (C, N, T).
 Tensor ntc_to_nct(const Tensor& x);

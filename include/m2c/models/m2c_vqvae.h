@@ -79,8 +79,9 @@ class M2cVqvae : public nn::Module {
   M2cVqvae() = default;
   M2cVqvae(const M2cConfig& c, Rng& rng);
 
-  // music (B, T, n_feat) raw features, T >= 1.
-  M2cOutput forward(const Tensor& music);
+  // music (B, T, n_feat) raw features, T >= 1. With an active shard (music holds a data-parallel
+  // shard of the batch), perplexity and dead are the global batch's (code_usage of the shard).
+  M2cOutput forward(const Tensor& music, const Shard& shard = {});
   // A whole song (T, n_feat), T >= 1 -> codes (T, 2) = [k¹, k²] per frame. `stats` overrides
   // the stored statistics (norm_stats "split": the song's own split's statistics).
   IndexTensor extract_codes(const Tensor& song, const NormStats* stats = nullptr) const;

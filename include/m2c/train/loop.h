@@ -25,7 +25,9 @@
 // shard is empty (a last batch smaller than N) runs the batch's last item with weight 0. Only
 // rank 0 writes metrics.jsonl, checkpoints and progress; checkpoints hold only global state, so
 // --resume works with any N (every rank reads the checkpoint: a shared file system).
-// Validation is sharded the same way and its sums reduced. At each checkpoint the ranks check
+// Validation is sharded the same way and its sums reduced; a statistic of the whole batch (the
+// prenorm, code perplexities) is formed inside the model from sums reduced over the ranks, so
+// every val_* figure is the one-process one to round-off. At each checkpoint the ranks check
 // that their weights are bit-identical.
 //
 // Kills (issue 16): at a kept epoch the snapshot checkpoint_e<N> is written before
