@@ -127,6 +127,7 @@ m2c_layer(train    DEPS models data optim nn dist)
 m2c_layer(generate DEPS train models data eval)
 m2c_layer(pipeline DEPS generate train models data eval audio)
 m2c_layer(apps     DEPS pipeline generate train models data eval audio motion optim nn)
+target_compile_definitions(m2c_apps PRIVATE M2C_BUILD_TYPE="${CMAKE_BUILD_TYPE}")  # for `m2c info`
 
 get_property(all_layers GLOBAL PROPERTY M2C_LAYERS)
 add_library(m2c_core STATIC)

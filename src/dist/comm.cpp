@@ -27,6 +27,10 @@ bool built_with_mpi() {
 #endif
 }
 
+#if !M2C_HAVE_MPI
+std::string mpi_library_version() { return ""; }
+#endif
+
 int launcher_world_size() {
   for (const char* var : {"OMPI_COMM_WORLD_SIZE", "PMIX_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"}) {
     const char* v = std::getenv(var);

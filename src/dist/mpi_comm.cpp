@@ -81,5 +81,16 @@ Comm& mpi_world() {
   return w;
 }
 
+std::string mpi_library_version() {
+  char buf[MPI_MAX_LIBRARY_VERSION_STRING] = {};
+  int len = 0, major = 0, minor = 0;
+  MPI_Get_library_version(buf, &len);
+  MPI_Get_version(&major, &minor);
+  std::string v(buf, static_cast<size_t>(std::max(0, len)));
+  v = v.substr(0, v.find('\n'));
+  while (!v.empty() && (v.back() == ' ' || v.back() == '\0')) v.pop_back();
+  return str_cat(v, "; MPI ", major, ".", minor);
+}
+
 }  // namespace m2c::dist
 #endif  // M2C_HAVE_MPI

@@ -58,6 +58,9 @@ class LocalComm final : public Comm {
 Comm& world();
 // True when this build has the MPI implementation.
 bool built_with_mpi();
+// The MPI library's version (MPI_Get_library_version, first line) and the standard it implements
+// ("...; MPI 3.1"); "" without MPI. Callable before MPI is initialised.
+std::string mpi_library_version();
 // Number of processes the launcher started, from its environment (OMPI_COMM_WORLD_SIZE,
 // PMI_SIZE, PMIX_SIZE...); 0 when not launched by an MPI launcher.
 int launcher_world_size();
