@@ -186,10 +186,10 @@ ManualConstants manual_constants() {
 }
 
 template <class R>
-ManualVec manual_features(const R* p, int64_t T) {  // p: (T, 24, 3)
+std::vector<uint32_t> manual_predicates(const R* p, int64_t T) {  // p: (T, 24, 3)
   M2C_CHECK(T >= 2, "manual features: ", T, " frames, need at least 2");
   const auto& preds = predicates();
-  std::array<int64_t, kManualDim> count{};
+  std::vector<uint32_t> bits(static_cast<size_t>(T - 1), 0u);
   V3 cur[kJoints], prev[kJoints];
   auto load = [&](int64_t t, V3* out) {
     const R* f = p + t * kJoints * 3;
@@ -216,6 +216,7 @@ ManualVec manual_features(const R* p, int64_t T) {  // p: (T, 24, 3)
           return cur[j];
       }
     };
+    uint32_t mask = 0;
     for (int f = 0; f < kManualDim; ++f) {
       const Predicate& q = preds[f];
       bool hit = false;
@@ -253,9 +254,19 @@ ManualVec manual_features(const R* p, int64_t T) {  // p: (T, 24, 3)
           hit = norm(cur[q.j1] - prev[q.j1]) / kTimePerFrame > q.th;
           break;
       }
-      count[f] += hit ? 1 : 0;
+      if (hit) mask |= 1u << f;
     }
+    bits[static_cast<size_t>(t - 1)] = mask;
   }
+  return bits;
+}
+
+template <class R>
+ManualVec manual_features(const R* p, int64_t T) {  // p: (T, 24, 3)
+  const std::vector<uint32_t> bits = manual_predicates(p, T);
+  std::array<int64_t, kManualDim> count{};
+  for (uint32_t mask : bits)
+    for (int f = 0; f < kManualDim; ++f) count[f] += (mask >> f) & 1u;
   ManualVec out{};
   for (int f = 0; f < kManualDim; ++f) {
     out[f] = static_cast<float>(count[f]) / static_cast<float>(T - 1);  // float32 mean
@@ -267,6 +278,8 @@ template KineticVec kinetic_features<float>(const float*, int64_t);
 template KineticVec kinetic_features<double>(const double*, int64_t);
 template ManualVec manual_features<float>(const float*, int64_t);
 template ManualVec manual_features<double>(const double*, int64_t);
+template std::vector<uint32_t> manual_predicates<float>(const float*, int64_t);
+template std::vector<uint32_t> manual_predicates<double>(const double*, int64_t);
 
 namespace {
 

@@ -109,6 +109,24 @@ TEST(EvalFeatures, ShortMotionsMatchGolden) {
   }
 }
 
+TEST(EvalFeatures, PerFramePredicatesAreTheManualFeatures) {
+  // manual_features is the per-bit mean of manual_predicates: the same floats, bit for bit.
+  for (const std::string stem : {"gt_003_floor", "gt_010_jump", "gt_024_kick"}) {
+    const Motion m = load_motion(reference_file("metrics/gt/" + stem + ".npy"));
+    const std::vector<uint32_t> bits = manual_predicates(m.f32.data(), m.frames);
+    ASSERT_EQ(static_cast<int64_t>(bits.size()), m.frames - 1);
+    const ManualVec mf = manual_features(m.f32.data(), m.frames);
+    int fired = 0;
+    for (int f = 0; f < kManualDim; ++f) {
+      int64_t n = 0;
+      for (uint32_t b : bits) n += (b >> f) & 1u;
+      EXPECT_EQ(mf[f], static_cast<float>(n) / static_cast<float>(m.frames - 1)) << stem << " " << f;
+      fired += n > 0;
+    }
+    EXPECT_GT(fired, 10) << stem;
+  }
+}
+
 TEST(EvalFeatures, RestPoseConstants) {
   const ManualConstants c = manual_constants();
   EXPECT_NEAR(c.hl, 0.2568381092, 1e-9);

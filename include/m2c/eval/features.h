@@ -11,6 +11,7 @@
 
 #include <array>
 #include <cstdint>
+#include <vector>
 
 #include "m2c/eval/motion.h"
 
@@ -34,6 +35,10 @@ template <class R>
 KineticVec kinetic_features(const R* p, int64_t T);
 template <class R>
 ManualVec manual_features(const R* p, int64_t T);
+// The 32 boolean predicates of every frame t = 1..T-1 (entry t-1; bit f = feature f, Bailando's
+// order). manual_features is the per-bit mean of these (one implementation).
+template <class R>
+std::vector<uint32_t> manual_predicates(const R* p, int64_t T);
 
 // The humerus length, shoulder width and hip width of manual_new.py's rest pose.
 struct ManualConstants {
