@@ -1,6 +1,8 @@
 // The synthetic corpus: per-genre song synthesis (drums, bass, chords, timbre on a tempo grid)
-// and per-genre dances (move primitives shaped by cos(pi * beat) so joint-speed minima fall on
-// the beats), written in AIST++ layout. See synth.h for the layout and the beat construction.
+// and per-genre dances (a choreography of moves from the genre's repertoire, one key pose per
+// beat, eased between beats so joint-speed minima fall on the beats; synth_moves.cpp holds the
+// moves, synth_rig.cpp maps pose controls to SMPL angles), written in AIST++ layout. See synth.h
+// for the layout and the beat construction.
 #include "m2c/data/synth.h"
 
 #include <sndfile.h>
@@ -21,22 +23,14 @@
 #include "m2c/io/file.h"
 #include "m2c/io/pickle.h"
 #include "m2c/motion/skeleton.h"
+#include "synth_moves.h"
+#include "synth_rig.h"
 
 namespace m2c::data {
 
 namespace {
 
 enum Wave { kSine, kTriangle, kSquare, kSaw, kOrgan };
-
-struct Comp {
-  int joint, axis;
-  double amp;
-};
-struct Move {
-  const char* name;
-  std::vector<Comp> comps;
-  double root_sway;  // metres along x, same shaping as the joints
-};
 
 }  // namespace
 
@@ -51,54 +45,62 @@ struct GenreStyle {
   int chords[4][4];   // semitones over the key per bar (-1 = none)
   Wave bass_wave, pad_wave;
   bool stabs;         // chords as short off-beat stabs instead of held pads
-  double shape;       // F(c) = tanh(shape c) / tanh(shape); 0 = identity
-  std::vector<Move> moves;
-  double step_len;    // root travel per beat (m)
+  // Dance: the repertoire (move, weight), the easing between beat keys (ramp: fraction of the
+  // moving part spent accelerating and braking; hold: fraction of the beat spent still, around
+  // the beat: "hits"), and the genre's nominal dancer.
+  std::vector<std::pair<moves::Move, double>> repertoire;
+  double ramp, hold;
+  moves::Style dancer;
 };
 
 namespace {
 
-// Move palette (joint, axis, amplitude in rad). Signs encode which side moves with which.
-const Move kBounce{"bounce", {{4, 0, 0.3}, {5, 0, 0.3}, {1, 0, -0.15}, {2, 0, -0.15}}, 0.0};
-const Move kSway{"sway", {{0, 2, 0.12}, {3, 2, -0.08}, {9, 2, -0.06}, {12, 2, -0.05}}, 0.05};
-const Move kArmPump{"arm_pump", {{16, 2, 0.5}, {17, 2, 0.5}, {18, 1, -0.4}, {19, 1, 0.4}}, 0.0};
-const Move kTwist{"twist", {{0, 1, 0.35}, {3, 1, -0.15}, {6, 1, -0.1}, {12, 1, -0.1}}, 0.0};
-const Move kKickL{"kick_l", {{1, 0, -0.35}, {4, 0, 0.3}, {16, 2, 0.2}}, 0.02};
-const Move kKickR{"kick_r", {{2, 0, -0.35}, {5, 0, 0.3}, {17, 2, -0.2}}, -0.02};
-const Move kPunch{"punch", {{16, 1, 0.6}, {17, 1, 0.6}, {18, 1, -0.6}, {19, 1, 0.6}}, 0.0};
-const Move kNod{"nod", {{12, 0, 0.15}, {15, 0, 0.15}, {9, 0, 0.08}}, 0.0};
-const Move kLockArms{"lock_arms", {{16, 2, 0.9}, {17, 2, -0.9}, {20, 0, 0.5}, {21, 0, 0.5}}, 0.0};
-const Move kWave{"wave",
-                 {{13, 2, 0.15}, {16, 2, 0.4}, {18, 2, 0.5}, {20, 2, 0.4},
-                  {14, 2, 0.15}, {17, 2, 0.4}, {19, 2, 0.5}, {21, 2, 0.4}},
-                 0.03};
-const Move kToprock{"toprock", {{1, 1, 0.3}, {2, 1, 0.3}, {0, 1, -0.2}, {4, 0, 0.2}, {5, 0, 0.2}}, 0.04};
-const Move kJack{"jack", {{3, 0, 0.2}, {6, 0, 0.15}, {9, 0, 0.1}, {4, 0, 0.25}, {5, 0, 0.25}}, 0.0};
-const Move kShuffle{"shuffle", {{1, 2, 0.2}, {2, 2, 0.2}, {7, 1, 0.3}, {8, 1, 0.3}}, 0.05};
+using moves::Move;
+
+moves::Style genre_dancer(double stance, double groove, double arm_el, double arm_elbow,
+                          double pitch) {
+  moves::Style st;
+  st.stance = stance;
+  st.groove = groove;
+  st.arm_el = arm_el;
+  st.arm_elbow = arm_elbow;
+  st.pitch = pitch;
+  return st;
+}
 
 const std::vector<GenreStyle>& styles() {
   static const std::vector<GenreStyle> kStyles = {
       {"BR", 96, 104, "x.....x...x.....", "....x.......x...", "x.x.x.x.x.x.x.x.", "................",
        "x..x..x.", {{0, 3, 7, -1}, {8, 12, 15, -1}, {3, 7, 10, -1}, {10, 14, 17, -1}}, kSaw, kSaw,
-       false, 2.0, {kToprock, kArmPump, kKickL, kKickR, kPunch, kBounce}, 0.06},
+       false,
+       {{Move::kToprock, 3}, {Move::kKick, 2}, {Move::kSquat, 1.5}, {Move::kFloorTouch, 1.5},
+        {Move::kPunch, 1}, {Move::kTurn, 1}, {Move::kSpin, 2.5}, {Move::kJump, 1.5},
+        {Move::kRunningMan, 1}, {Move::kLunge, 1}, {Move::kStepTouch, 1}},
+       0.25, 0.0, genre_dancer(0.12, 0.075, 0.75, 1.2, 0.06)},
       {"PO", 112, 118, "x.......x.......", "....x.......x...", "x.x.x.x.x.x.x.x.", "....x.......x...",
        "x.x.x.x.", {{0, 4, 7, -1}, {7, 11, 14, -1}, {9, 12, 16, -1}, {5, 9, 12, -1}}, kTriangle,
-       kSine, false, 0.5, {kWave, kSway, kNod, kArmPump, kBounce}, 0.04},
+       kSine, false,
+       {{Move::kArmWave, 3}, {Move::kArmsUp, 2}, {Move::kLean, 2}, {Move::kBounce, 2},
+        {Move::kWalk, 1}, {Move::kStepTouch, 1.5}, {Move::kTurn, 1.5}, {Move::kSpin, 0.5},
+        {Move::kKick, 1}, {Move::kLunge, 1}, {Move::kJump, 0.5}},
+       0.2, 0.15, genre_dancer(0.11, 0.06, 0.65, 1.0, 0.0)},
       {"LO", 104, 110, "x......x..x.....", "....x..x....x...", "..x...x...x...x.", "................",
        "x..xo.x.", {{0, 4, 7, 10}, {5, 9, 12, 15}, {0, 4, 7, 10}, {7, 11, 14, 17}}, kSquare, kSquare,
-       true, 3.0, {kLockArms, kPunch, kNod, kKickL, kTwist}, 0.05},
+       true,
+       {{Move::kLockPoint, 3}, {Move::kPunch, 2}, {Move::kKick, 2}, {Move::kKneeLift, 2},
+        {Move::kLean, 1}, {Move::kSquat, 1}, {Move::kStepTouch, 1}, {Move::kWalk, 1},
+        {Move::kTurn, 1}, {Move::kLunge, 2}, {Move::kJump, 0.5}},
+       0.25, 0.1, genre_dancer(0.115, 0.07, 0.7, 1.3, 0.03)},
       {"HO", 122, 128, "x...x...x...x...", "................", "x.x.x.x.x.x.x.x.", "....x.......x...",
        ".x.x.x.x", {{0, 3, 7, 10}, {5, 8, 12, 15}, {8, 12, 15, -1}, {7, 10, 14, 17}}, kSine, kOrgan,
-       false, 1.0, {kJack, kShuffle, kBounce, kSway, kTwist}, 0.08},
+       false,
+       {{Move::kJack, 2}, {Move::kSwivel, 1.5}, {Move::kSideTravel, 2.5}, {Move::kRunningMan, 2},
+        {Move::kJump, 2}, {Move::kKneeLift, 1}, {Move::kTurn, 1.5}, {Move::kSpin, 2},
+        {Move::kStepTouch, 1}, {Move::kWalk, 1}},
+       0.3, 0.0, genre_dancer(0.12, 0.09, 0.6, 1.1, 0.04)},
   };
   return kStyles;
 }
-
-// Per-joint bound on each axis-angle component (rad): within human range.
-const double kJointLimit[motion::kNumJoints] = {
-    3.2,  // root: facing (yaw) may be anything; tilts stay small by construction
-    1.2, 1.2, 0.6, 2.0, 2.0, 0.6, 0.6, 0.6, 0.6, 0.5, 0.5,
-    0.6, 0.5, 0.5, 0.6, 1.8, 1.8, 2.2, 2.2, 1.0, 1.0, 0.5, 0.5};
 
 uint64_t key(uint64_t seed, uint64_t a, uint64_t b = 0, uint64_t c = 0, uint64_t d = 0) {
   uint64_t h = mix64(seed + 0x9e3779b97f4a7c15ull);
@@ -183,12 +185,18 @@ class Mixer {
   Rng& rng_;
 };
 
-// Shaping curve of a genre: odd, F(+-1) = +-1, so F(cos(pi b)) is flat on every beat.
-double shaped(double c, double k) { return k <= 0 ? c : std::tanh(k * c) / std::tanh(k); }
-
-double smoothstep(double x) {
-  x = std::clamp(x, 0.0, 1.0);
-  return x * x * (3 - 2 * x);
+// Easing between two beat keys, u in [0, 1] -> progress in [0, 1]: still for hold/2 at each
+// end, then a trapezoid speed profile whose smoothstep ramps take `ramp` of the moving part
+// (0.5: a bell). Zero speed and acceleration at both ends, so keys joined on beats are C2.
+double ease(double u, double ramp, double hold) {
+  const double x = std::clamp((u - hold / 2) / (1 - hold), 0.0, 1.0);
+  auto G = [](double y) { return y * y * y - y * y * y * y / 2; };  // integral of smoothstep
+  const double r = ramp, total = 1 - r;
+  double S;
+  if (x < r) S = r * G(x / r);
+  else if (x <= 1 - r) S = r / 2 + (x - r);
+  else S = total - r * G((1 - x) / r);
+  return S / total;
 }
 
 }  // namespace
@@ -272,6 +280,90 @@ SynthSong synth_song(const SynthConfig& cfg, const std::string& genre, int song,
   return s;
 }
 
+namespace {
+
+// One segment of a choreography: a move for args.beats beats.
+struct Segment {
+  int start = 0;
+  moves::Move move{};
+  moves::MoveArgs args;
+};
+
+// The choreography of (song, choreo): shared by every dancer. Moves are drawn from the genre's
+// repertoire by weight (never the same twice in a row) for 4 or 8 beats. A move with a direction
+// (travel, turn) takes a random one while the nominal dancer is near the middle of the floor,
+// and otherwise the one that ends nearer the middle, so dancers stay on the floor.
+std::vector<Segment> choreography(const GenreStyle& st, int n_beats, Rng& rng) {
+  double total = 0;
+  for (const auto& [m, w] : st.repertoire) total += w;
+  std::vector<Segment> plan;
+  rig::Frame at{};
+  int last = -1;
+  std::vector<rig::Pose> keys;
+  for (int b = 0; b < n_beats;) {
+    int pick = 0;
+    for (int tries = 0; tries < 8; ++tries) {
+      double x = rng.uniform_double() * total;
+      pick = 0;
+      while (pick + 1 < static_cast<int>(st.repertoire.size()) && x >= st.repertoire[pick].second) {
+        x -= st.repertoire[pick].second;
+        ++pick;
+      }
+      if (pick != last) break;
+    }
+    last = pick;
+    Segment sg;
+    sg.start = b;
+    sg.move = st.repertoire[static_cast<size_t>(pick)].first;
+    sg.args.beats = rng.randint(2) ? 8 : 4;
+    sg.args.amp = 0.9 + 0.2 * rng.uniform_double();
+    sg.args.mirror = rng.randint(2) == 1;
+    sg.args.dir = rng.randint(2) ? 1 : -1;
+    sg.args.lead = -0.1 + 0.24 * rng.uniform_double();  // staggered stances, more often right ahead
+    sg.args.angle = -0.5 + 0.65 * rng.uniform_double();  // the body angled, more often to the right
+    // A turn starts from the stance the dancer is in (the pivot foot does not move first).
+    if ((sg.move == Move::kTurn || sg.move == Move::kSpin) && !plan.empty())
+      sg.args.lead = plan.back().args.lead;
+    rig::Frame end;
+    if (moves::move_has_direction(sg.move)) {
+      double dist[2];
+      for (int k = 0; k < 2; ++k) {
+        moves::MoveArgs a = sg.args;
+        a.dir = k == 0 ? 1 : -1;
+        moves::author(sg.move, st.dancer, a, keys, end);
+        const rig::Frame e = moves::compose(at, end);
+        dist[k] = std::hypot(e.x, e.z);
+      }
+      if (std::hypot(at.x, at.z) > 0.5 || std::max(dist[0], dist[1]) > 1.2)
+        sg.args.dir = dist[0] <= dist[1] ? 1 : -1;
+    }
+    moves::author(sg.move, st.dancer, sg.args, keys, end);
+    at = moves::compose(at, end);
+    plan.push_back(sg);
+    b += sg.args.beats;
+  }
+  return plan;
+}
+
+// A dancer's way of moving: the genre's nominal dancer varied per dancer.
+moves::Style dancer_style(const GenreStyle& st, const SynthConfig& cfg, Rng& rng) {
+  auto sym = [&]() { return 2 * rng.uniform_double() - 1; };
+  moves::Style d = st.dancer;
+  d.amp = 1.0 + cfg.dancer_amp_spread * sym();
+  d.stance += 0.025 * sym();
+  d.lead = 0.08 * sym();
+  d.toe_out = 0.12 + 0.16 * rng.uniform_double();
+  d.groove *= 1.0 + 0.3 * sym();
+  d.arm_el += 0.12 * sym();
+  d.arm_az = 0.2 + 0.35 * rng.uniform_double();
+  d.arm_elbow += 0.2 * sym();
+  d.pitch += 0.05 * sym();
+  d.step = 1.0 + 0.15 * sym();
+  return d;
+}
+
+}  // namespace
+
 SynthDance synth_dance(const SynthConfig& cfg, const SynthSong& song, int dancer, int choreo,
                        uint64_t seed) {
   const GenreStyle& st = genre_style(song.genre);
@@ -286,117 +378,74 @@ SynthDance synth_dance(const SynthConfig& cfg, const SynthSong& song, int dancer
   const int64_t T = static_cast<int64_t>(std::floor(cfg.seconds * cfg.fps));
   d.frames = T;
 
-  // The choreography (shared by the dancers of this song and choreo): segments of 4 or 8 beats.
+  // The choreography (shared by the dancers of this song and choreo).
   Rng crng(key(seed, 2, g, static_cast<uint64_t>(song_idx), static_cast<uint64_t>(choreo)));
   const double spb = 60.0 / song.bpm;
   const int n_beats = static_cast<int>((cfg.seconds - song.first_beat_s) / spb) + 2;
-  struct Segment {
-    int start, move;
-    double amp;
-  };
-  std::vector<Segment> segs = {{-1000000, -1, 0.0}};  // before the first beat: neutral
-  int last = -1;
-  for (int b = 0; b < n_beats;) {
-    int m = static_cast<int>(crng.randint(st.moves.size()));
-    if (m == last) m = (m + 1) % static_cast<int>(st.moves.size());
-    segs.push_back({b, m, 0.8 + 0.4 * crng.uniform_double()});
-    last = m;
-    b += crng.randint(2) ? 8 : 4;
-  }
+  const std::vector<Segment> plan = choreography(st, n_beats, crng);
+  for (const Segment& sg : plan) d.moves.push_back({sg.start, moves::move_name(sg.move)});
 
-  // The dancer's style.
+  // The dancer: style, timing, facing, easing, smooth noise.
   Rng drng(key(seed, 3, g, static_cast<uint64_t>(dancer)));
-  const double amp_d = 1.0 + cfg.dancer_amp_spread * (2 * drng.uniform_double() - 1);
+  const moves::Style ds = dancer_style(st, cfg, drng);
   const int lag = cfg.dancer_max_lag_frames > 0
                       ? static_cast<int>(drng.randint(2 * cfg.dancer_max_lag_frames + 1)) - cfg.dancer_max_lag_frames
                       : 0;
   d.scaling = 90.0 + 10.0 * drng.uniform_double();
-  const double yaw = 0.6 * (2 * drng.uniform_double() - 1);
-  double comp_style[motion::kNumJoints][3];
-  double noise_f[motion::kNumJoints][3][2], noise_p[motion::kNumJoints][3][2];
-  for (int j = 0; j < motion::kNumJoints; ++j)
-    for (int a = 0; a < 3; ++a) {
-      comp_style[j][a] = 1.0 + 0.1 * (2 * drng.uniform_double() - 1);
-      for (int k = 0; k < 2; ++k) {
-        noise_f[j][a][k] = 0.2 + 0.5 * drng.uniform_double();
-        noise_p[j][a][k] = 2 * M_PI * drng.uniform_double();
-      }
+  const rig::Frame start{0, 0, 0.5 * (2 * drng.uniform_double() - 1)};
+  const double ramp = std::clamp(st.ramp + 0.06 * (2 * drng.uniform_double() - 1), 0.2, 0.5);
+  const double hold = st.hold;
+  // Smooth noise on the upper-body controls (the legs follow the feet): two sinusoids each.
+  const int noisy[] = {rig::kBend, rig::kSide,   rig::kTwist, rig::kNod,
+                       rig::kHead, rig::kEl,     rig::kEl + 1, rig::kAz,
+                       rig::kAz + 1, rig::kElbow, rig::kElbow + 1};
+  constexpr int kNoisy = sizeof(noisy) / sizeof(noisy[0]);
+  double noise_f[kNoisy][2], noise_p[kNoisy][2];
+  for (int i = 0; i < kNoisy; ++i)
+    for (int k = 0; k < 2; ++k) {
+      noise_f[i][k] = 0.2 + 0.5 * drng.uniform_double();
+      noise_p[i][k] = 2 * M_PI * drng.uniform_double();
     }
-  // Per-sequence randomness (this dancer doing this choreo): the root's path.
-  Rng prng(key(seed, 4, g, static_cast<uint64_t>(song_idx), static_cast<uint64_t>(choreo * 16 + dancer)));
-  std::vector<std::array<double, 2>> path(static_cast<size_t>(n_beats) + 2);
-  path[0] = {0.0, 0.0};
-  for (size_t k = 1; k < path.size(); ++k) {
-    const double ang = 2 * M_PI * prng.uniform_double();
-    for (int c = 0; c < 2; ++c) {
-      const double dir = c == 0 ? std::cos(ang) : std::sin(ang);
-      path[k][c] = 0.85 * path[k - 1][c] + st.step_len * dir;  // bounded random walk
-    }
-  }
 
-  // Neutral pose: slight knee bend, arms down.
-  double base[72] = {};
-  base[0 * 3 + 1] = yaw;
-  base[1 * 3 + 0] = base[2 * 3 + 0] = -0.2;
-  base[4 * 3 + 0] = base[5 * 3 + 0] = 0.35;
-  base[3 * 3 + 0] = 0.05;
-  base[16 * 3 + 2] = -1.1;
-  base[17 * 3 + 2] = 1.1;
-  base[18 * 3 + 1] = -0.3;
-  base[19 * 3 + 1] = 0.3;
+  // Keys in world, one per beat; keys[0] (beat -1) is the home pose where the dance starts.
+  std::vector<rig::Pose> keys = {rig::to_world(moves::home_pose(ds), start)};
+  rig::Frame at = start;
+  std::vector<rig::Pose> local;
+  for (const Segment& sg : plan) {
+    rig::Frame end;
+    moves::author(sg.move, ds, sg.args, local, end);
+    for (const rig::Pose& k : local) keys.push_back(rig::to_world(k, at));
+    at = moves::compose(at, end);
+  }
 
   d.poses.assign(static_cast<size_t>(T) * 72, 0.0);
-  std::vector<double> root_xz(static_cast<size_t>(T) * 2);
-  size_t seg = 0;
+  d.trans.assign(static_cast<size_t>(T) * 3, 0.0);
+  const int64_t last_key = static_cast<int64_t>(keys.size()) - 1;
   for (int64_t f = 0; f < T; ++f) {
     const double t = static_cast<double>(f + lag) / cfg.fps;
-    const double b = (t - song.first_beat_s) / spb;
-    while (seg + 1 < segs.size() && b >= segs[seg + 1].start - 0.75) ++seg;
-    // Cross-fade between the previous and the current segment in [start - 0.75, start - 0.25]:
-    // the weights are flat on every beat, so beats keep zero joint velocity.
-    double w_cur = 1.0;
-    if (seg > 0) w_cur = smoothstep((b - (segs[seg].start - 0.75)) / 0.5);
-    const double shape = shaped(std::cos(M_PI * b), st.shape);
-    double* p = d.poses.data() + f * 72;
-    for (int k = 0; k < 72; ++k) p[k] = base[k];
-    double sway = 0.0;
-    for (int which = 0; which < 2; ++which) {
-      const size_t si = which == 0 ? seg : seg - 1;
-      if (which == 1 && seg == 0) break;
-      const double w = which == 0 ? w_cur : 1.0 - w_cur;
-      const Segment& sg = segs[si];
-      if (sg.move < 0 || w <= 0) continue;
-      const Move& mv = st.moves[static_cast<size_t>(sg.move)];
-      for (const Comp& c : mv.comps)
-        p[c.joint * 3 + c.axis] += w * sg.amp * amp_d * comp_style[c.joint][c.axis] * c.amp * shape;
-      sway += w * sg.amp * amp_d * mv.root_sway * shape;
+    const double kb = (t - song.first_beat_s) / spb + 1.0;  // in keys (key 0 = beat -1)
+    rig::Pose p;
+    std::array<double, 2> arc = {0, 0};
+    if (kb <= 0) {
+      p = keys[0];
+    } else {
+      const int64_t k0 = std::min<int64_t>(static_cast<int64_t>(kb), last_key);
+      const int64_t k1 = std::min<int64_t>(k0 + 1, last_key);
+      const double u = std::clamp(kb - static_cast<double>(k0), 0.0, 1.0);
+      p = rig::blend(keys[static_cast<size_t>(k0)], keys[static_cast<size_t>(k1)], u,
+                     [&](double x) { return ease(x, ramp, hold); }, &arc);
     }
-    for (int j = 1; j < motion::kNumJoints; ++j)
-      for (int a = 0; a < 3; ++a) {
-        double nz = 0;
-        for (int k = 0; k < 2; ++k) nz += std::sin(2 * M_PI * noise_f[j][a][k] * t + noise_p[j][a][k]);
-        p[j * 3 + a] += cfg.dancer_noise * 0.5 * nz;
-      }
-    for (int j = 0; j < motion::kNumJoints; ++j)
-      for (int a = 0; a < 3; ++a) p[j * 3 + a] = std::clamp(p[j * 3 + a], -kJointLimit[j], kJointLimit[j]);
-    // Root: one step per beat (progress u - sin(2 pi u) / 2 pi has zero speed on the beats).
-    const double bb = std::max(0.0, b);
-    const size_t k0 = std::min(static_cast<size_t>(bb), path.size() - 2);
-    const double u = bb - static_cast<double>(k0);
-    const double s = std::clamp(u - std::sin(2 * M_PI * u) / (2 * M_PI), 0.0, 1.0);
-    root_xz[f * 2 + 0] = path[k0][0] + (path[k0 + 1][0] - path[k0][0]) * s + sway;
-    root_xz[f * 2 + 1] = path[k0][1] + (path[k0 + 1][1] - path[k0][1]) * s;
-  }
-  // Feet on the floor: FK without translation, then lift so the lowest foot joint is at floor.
-  const std::vector<double> j0 = motion::forward_kinematics(d.poses, {}, T, 1.0);
-  d.trans.assign(static_cast<size_t>(T) * 3, 0.0);
-  for (int64_t f = 0; f < T; ++f) {
-    double lowest = 1e9;
-    for (int j : {7, 8, 10, 11}) lowest = std::min(lowest, j0[(f * 24 + j) * 3 + 1]);
-    const double y = cfg.floor_height - lowest;
-    d.trans[f * 3 + 0] = root_xz[f * 2 + 0] * d.scaling;
-    d.trans[f * 3 + 1] = y * d.scaling;
-    d.trans[f * 3 + 2] = root_xz[f * 2 + 1] * d.scaling;
+    for (int i = 0; i < kNoisy; ++i) {
+      double nz = 0;
+      for (int k = 0; k < 2; ++k) nz += std::sin(2 * M_PI * noise_f[i][k] * t + noise_p[i][k]);
+      const double amp = noisy[i] >= rig::kEl ? 2.0 : 1.0;  // arms wobble more than the trunk
+      p[noisy[i]] += cfg.dancer_noise * 0.5 * amp * nz;
+    }
+    const rig::RigOutput r = rig::solve(p, cfg.floor_height, arc);
+    for (int k = 0; k < 72; ++k)
+      d.poses[static_cast<size_t>(f * 72 + k)] = r.aa[static_cast<size_t>(k)];
+    for (int c = 0; c < 3; ++c)
+      d.trans[static_cast<size_t>(f * 3 + c)] = (r.root[c] - motion::kPelvisRest[c]) * d.scaling;
   }
   return d;
 }
@@ -461,6 +510,7 @@ SynthSummary write_synth_corpus(const std::string& dir, const SynthConfig& cfg, 
     std::string name, genre, music;
     int dancer, choreo, song;
     int64_t frames;
+    std::vector<std::pair<int, std::string>> moves;
   };
   const int per_song = D * C;
   std::vector<SeqInfo> seqs(static_cast<size_t>(G * S * per_song));
@@ -473,7 +523,7 @@ SynthSummary write_synth_corpus(const std::string& dir, const SynthConfig& cfg, 
       Rng lrng(key(seed, 5, static_cast<uint64_t>(i)));
       const double loss = std::round((1.0 + 2.0 * lrng.uniform_double()) * 1e4) / 1e4;
       io::write_pickle(str_cat(dir, "/motions/", d.name, ".pkl"), motion_pickle_value(d, loss));
-      seqs[i] = {d.name, d.genre, d.music_id, dancer, choreo, song % S, d.frames};
+      seqs[i] = {d.name, d.genre, d.music_id, dancer, choreo, song % S, d.frames, d.moves};
     } catch (const std::exception& e) {
       errors[i] = e.what();
     }
@@ -522,9 +572,13 @@ SynthSummary write_synth_corpus(const std::string& dir, const SynthConfig& cfg, 
     info["songs"].push_back({{"id", s.id}, {"genre", s.genre}, {"bpm", s.bpm},
                              {"first_beat_s", s.first_beat_s}, {"beat_frames", s.beat_frames}});
   info["sequences"] = io::Json::array();
-  for (const auto& q : seqs)
+  for (const auto& q : seqs) {
+    io::Json choreo = io::Json::array();
+    for (const auto& [beat, move] : q.moves) choreo.push_back({{"beat", beat}, {"move", move}});
     info["sequences"].push_back({{"name", q.name}, {"genre", q.genre}, {"music", q.music},
-                                 {"dancer", q.dancer}, {"choreo", q.choreo}, {"frames", q.frames}});
+                                 {"dancer", q.dancer}, {"choreo", q.choreo}, {"frames", q.frames},
+                                 {"moves", choreo}});
+  }
   io::atomic_write_text(dir + "/synth_info.json", info.dump(1) + "\n");
 
   sum.songs = static_cast<int>(songs.size());

@@ -1,5 +1,5 @@
 // The synthetic corpus (DESIGN.md §5): songs synthesized per genre and dances built from
-// per-genre move primitives on the song's beats, written in AIST++ layout so the rest of m2c
+// per-genre moves on the song's beats, written in AIST++ layout so the rest of m2c
 // reads it exactly like AIST++:
 //   DIR/all_musics/m<G><k>.wav          mono 16-bit PCM at 30720 Hz (libsndfile)
 //   DIR/motions/<seq>.pkl               {smpl_loss, smpl_poses (N,72) f32, smpl_scaling (1,) f32,
@@ -9,15 +9,26 @@
 //                                        per-sequence genre/dancer/choreography, the config
 // Sequence names follow AIST++: g<G>_sBM_cAll_d<DD>_m<G><k>_ch<CC>.
 //
-// How beats are made to line up: every joint angle of a move is A * F(cos(pi * b)) with b the
-// time in beats and F a per-genre odd shaping curve, so all joints reach their extremes together
-// on the beats, where the joint speed has its minima. Moves cross-fade between beats (weights
-// flat on the beats) and the root steps between beats, so the minima survive transitions.
+// How a dance is made (synth.cpp, synth_moves.cpp, synth_rig.cpp): a choreography per (song,
+// choreo) is a sequence of moves from the genre's repertoire (toprock, kicks, squats, floor
+// touches, jumps, turns, arm waves, locks, side travel, ...), 4 or 8 beats each. A move gives one
+// key pose per beat in a small set of pose controls (root height/tilt, trunk bend, foot targets,
+// arm directions, elbows); travel and turns are part of the move (steps along the body's own
+// axes, root yaw), so the legs and the facing show where the root goes. A rig maps controls to
+// SMPL angles (two-bone leg IK: planted feet stay put, squats bend the knees, jumps lift the
+// feet). Dancers (per genre) differ in amplitude, stance, arm carriage, bounce, step length,
+// timing, facing, easing and smooth noise; smpl_scaling differs too (it only scales smpl_trans).
+//
+// How beats are made to line up: the pose moves from key to key with an easing whose speed is
+// zero on the beat (a trapezoid speed profile with smoothstep ramps, optionally still around the
+// beat for "hits"), so every joint's speed has its minima on the beats; a foot that steps is
+// lifted on a sin^2 arc between the beats. Key to key, the motion is C2 in the controls.
 // Deterministic per seed: every random draw comes from an Rng keyed by (seed, song, dancer, ...).
 #pragma once
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace m2c::data {
@@ -73,6 +84,7 @@ struct SynthDance {
   std::vector<double> poses;  // (T, 72) axis-angle
   std::vector<double> trans;  // (T, 3), scaled world: (root - pelvis rest) * scaling
   double scaling = 1.0;
+  std::vector<std::pair<int, std::string>> moves;  // the choreography: (first beat, move name)
 };
 
 // One song (genre index g, song index k) and one dance of it, deterministic in (seed, ...).
