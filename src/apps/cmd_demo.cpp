@@ -30,11 +30,19 @@ int cmd_demo(const std::vector<std::string>& argv) {
                 m.div_k, m.div_g, m.bas ? pipeline::fmt(*m.bas, 4).c_str() : "-");
   };
   std::printf("demo (SYNTHETIC corpus) finished in %.0f s: %s\n", r.seconds, r.report_path.c_str());
-  line("M2C + SM-GPT (trained)", r.model);
   line("GT test dances", r.gt);
-  line("random pose codes, decoded", r.random);
   line("GT dances of other songs + test music", r.mismatched);
+  line("M2C + SM-GPT (trained)", r.model);
+  line("random pose codes, decoded", r.random);
   line("(diagnostic) GT through the pose VQ-VAE", r.reconstruction);
+  line("(diagnostic) decoded body, GT root path", r.recon_body_gt_root);
+  line("(diagnostic) GT body, decoded root path", r.recon_gt_body_root);
+  std::printf("  reconstruction R^2 up %.3f down %.3f; genre accuracy generated %.3f, GT %.3f\n", r.recon_r2_up,
+              r.recon_r2_down, r.genre_accuracy, r.gt_genre_accuracy);
+  for (const auto& c : r.stages)
+    std::printf("  %-22s %3lld epochs, last val loss %.5g, falling %.2f %%/epoch (%s)\n", c.name.c_str(),
+                static_cast<long long>(c.epochs), c.last_val, 100.0 * c.last_drop,
+                c.converged() ? "converged" : "NOT converged");
   return 0;
 }
 

@@ -13,11 +13,13 @@
 #include "m2c/base/parallel.h"
 #include "m2c/base/rng.h"
 #include "m2c/data/cache.h"
+#include "m2c/data/genre.h"
 #include "m2c/io/file.h"
 #include "m2c/io/npy.h"
 #include "m2c/models/m2c_vqvae.h"
 #include "m2c/models/pose_vqvae.h"
 #include "m2c/motion/representation.h"
+#include "m2c/motion/skeleton.h"
 #include "m2c/pipeline/pipeline.h"
 #include "m2c/pipeline/svg.h"
 #include "m2c/pipeline/viewer.h"
@@ -124,18 +126,30 @@ void random_codes_row(const std::string& pose_run, const data::Cache& cache, con
 }
 
 // Encodes each GT test dance with the pose VQ-VAE and decodes it again: the "GT codes decoded"
-// row, the quality ceiling the GPT can reach with this VQ-VAE.
-void reconstruction_row(const std::string& pose_run, const data::Cache& cache, const std::vector<std::string>& seqs,
-                        const std::string& out_dir) {
+// row, the quality ceiling the GPT can reach with this VQ-VAE; and the two halves of its error:
+// the decoded body on the GT root path, and the GT body on the decoded root path. R^2 of the
+// decoded root-relative joints (per body half, against each coordinate's mean over the test set).
+struct Reconstruction {
+  std::string whole, body_gt_root, gt_body_root;  // prediction folders
+  double r2_up = 0, r2_down = 0;
+};
+Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cache& cache,
+                                   const std::vector<std::string>& seqs, const std::string& rows_dir) {
   train::RunConfig pc;
   const models::Model pose = train::load_trained_model(pose_run, "pose_vqvae", &pc);
   const motion::RootMode mode = pc.model.pose_vqvae.stage == 2 ? motion::RootMode::kVelocity : motion::RootMode::kZero;
   const int64_t hop = pc.model.pose_vqvae.hop();
-  io::make_dirs(out_dir);
+  Reconstruction rec{rows_dir + "/gt_codes_decoded", rows_dir + "/decoded_body_gt_root",
+                     rows_dir + "/gt_body_decoded_root"};
+  for (const auto* d : {&rec.whole, &rec.body_gt_root, &rec.gt_body_root}) io::make_dirs(*d);
+  // Sums per (joint, axis) of the root-relative coordinates: x, x^2 of GT and (x - x^)^2.
+  std::vector<double> sx(72, 0), sxx(72, 0), see(72, 0);
+  int64_t n = 0;
   for (const auto& s : seqs) {
     int64_t T = 0;
     const std::vector<float> jf = read_joints(cache.joints_path(s), &T);
-    std::vector<double> rep = motion::encode_motion(std::vector<double>(jf.begin(), jf.end()), T, mode);
+    const std::vector<double> gt(jf.begin(), jf.end());
+    std::vector<double> rep = motion::encode_motion(gt, T, mode);
     const int64_t Tp = motion::padded_length(T, hop);
     rep = motion::pad_with_last(rep, T, 72, Tp);
     const std::vector<float> rf(rep.begin(), rep.end());
@@ -145,8 +159,87 @@ void reconstruction_row(const std::string& pose_run, const data::Cache& cache, c
     const std::vector<double> r(dec.data(), dec.data() + Td * 72);
     const std::vector<double> j = motion::decode_motion(r, Td, mode);
     const std::vector<float> out(j.begin(), j.end());
-    io::write_npy_f32(out_dir + "/" + s + ".npy", {Td, 24, 3}, out.data());
+    io::write_npy_f32(rec.whole + "/" + s + ".npy", {Td, 24, 3}, out.data());
+    // The mixed rows over the frames both have; the GT root path starts where the GT starts.
+    const int64_t Tm = std::min(T, Td);
+    std::vector<float> body_gt_root(static_cast<size_t>(Tm * 72)), gt_body_root(static_cast<size_t>(Tm * 72));
+    for (int64_t t = 0; t < Tm; ++t)
+      for (int k = 0; k < 72; ++k) {
+        const size_t i = static_cast<size_t>(t * 72 + k), root = static_cast<size_t>(t * 72 + k % 3);
+        body_gt_root[i] = static_cast<float>(j[i] - j[root] + gt[root]);
+        gt_body_root[i] = static_cast<float>(gt[i] - gt[root] + j[root]);
+        const double x = gt[i] - gt[root], e = x - (j[i] - j[root]);
+        sx[static_cast<size_t>(k)] += x;
+        sxx[static_cast<size_t>(k)] += x * x;
+        see[static_cast<size_t>(k)] += e * e;
+      }
+    n += Tm;
+    io::write_npy_f32(rec.body_gt_root + "/" + s + ".npy", {Tm, 24, 3}, body_gt_root.data());
+    io::write_npy_f32(rec.gt_body_root + "/" + s + ".npy", {Tm, 24, 3}, gt_body_root.data());
   }
+  auto r2 = [&](std::span<const int> joints) {
+    double res = 0, tot = 0;
+    for (int jt : joints) {
+      if (jt == 0) continue;  // the root itself is 0 root-relative
+      for (int a = 0; a < 3; ++a) {
+        const size_t k = static_cast<size_t>(3 * jt + a);
+        res += see[k];
+        tot += sxx[k] - sx[k] * sx[k] / static_cast<double>(std::max<int64_t>(n, 1));
+      }
+    }
+    return tot > 0 ? 1.0 - res / tot : 0.0;
+  };
+  rec.r2_up = r2(motion::kUpJoints);
+  rec.r2_down = r2(motion::kDownJoints);
+  return rec;
+}
+
+// Share of `seqs` whose dance (pred_dir/<seq>.npy, or the GT joints when pred_dir is empty) the
+// classifier puts in the genre of the sequence's song.
+double genre_accuracy(const data::GenreClassifier& gc, const data::Cache& cache, const std::vector<std::string>& seqs,
+                      const std::string& pred_dir) {
+  int64_t right = 0;
+  for (const auto& s : seqs) {
+    int64_t T = 0;
+    const std::vector<float> j = read_joints(pred_dir.empty() ? cache.joints_path(s) : pred_dir + "/" + s + ".npy", &T);
+    right += gc.predict(j.data(), T) == cache.genre_of(s);
+  }
+  return seqs.empty() ? NAN : static_cast<double>(right) / static_cast<double>(seqs.size());
+}
+
+// The relative fall of the val loss per epoch at the end of a run: minus the least-squares slope
+// through the last (up to 5) epochs, divided by their mean (one epoch's noise does not decide).
+double val_drop_per_epoch(const std::vector<double>& v) {
+  const size_t n = std::min<size_t>(5, v.size());
+  if (n < 2) return NAN;
+  double mx = 0, my = 0;
+  for (size_t i = 0; i < n; ++i) {
+    mx += static_cast<double>(i);
+    my += v[v.size() - n + i];
+  }
+  mx /= static_cast<double>(n);
+  my /= static_cast<double>(n);
+  double sxy = 0, sxx = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double dx = static_cast<double>(i) - mx;
+    sxy += dx * (v[v.size() - n + i] - my);
+    sxx += dx * dx;
+  }
+  return -(sxy / sxx) / std::fabs(my);
+}
+
+// A run's validation loss per epoch (metrics.jsonl rows with split "val"), in epoch order.
+std::vector<double> val_losses(const std::string& run_dir) {
+  std::vector<double> v;
+  std::istringstream is(io::read_text_file(train::metrics_path(run_dir)));
+  std::string line;
+  while (std::getline(is, line)) {
+    if (line.empty()) continue;
+    const io::Json j = io::parse_json_text(line, train::metrics_path(run_dir));
+    if (j.contains("split") && j["split"] == "val" && j.contains("val_loss") && j["val_loss"].is_number())
+      v.push_back(j["val_loss"].get<double>());
+  }
+  return v;
 }
 
 void link_row(const std::string& out_dir, const std::vector<std::pair<std::string, std::string>>& name_target) {
@@ -254,15 +347,37 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   res.gt = evaluate_pred_dir(ev + "/rows/gt_test", dirs);
   res.random = evaluate_pred_dir(ev + "/rows/random_codes", dirs);
   res.mismatched = evaluate_pred_dir(ev + "/rows/mismatched", dirs);
-  reconstruction_row(root_run, cache, test, ev + "/rows/gt_codes_decoded");
-  res.reconstruction = evaluate_pred_dir(ev + "/rows/gt_codes_decoded", dirs);
-  io::atomic_write_text(ev + "/metrics.json", io::Json{{"synthetic", true},
-                                                       {"model", metric_set_json(res.model)},
-                                                       {"gt_test", metric_set_json(res.gt)},
-                                                       {"random_codes", metric_set_json(res.random)},
-                                                       {"mismatched_gt", metric_set_json(res.mismatched)},
-                                                       {"gt_codes_decoded", metric_set_json(res.reconstruction)}}
-                                                     .dump(2) + "\n");
+  const Reconstruction rec = reconstruction_rows(root_run, cache, test, ev + "/rows");
+  res.reconstruction = evaluate_pred_dir(rec.whole, dirs);
+  res.recon_body_gt_root = evaluate_pred_dir(rec.body_gt_root, dirs);
+  res.recon_gt_body_root = evaluate_pred_dir(rec.gt_body_root, dirs);
+  res.recon_r2_up = rec.r2_up;
+  res.recon_r2_down = rec.r2_down;
+  {
+    const data::GenreClassifier gc = fit_genre_classifier(cache);
+    res.genre_accuracy = genre_accuracy(gc, cache, test, gen_dir);
+    res.gt_genre_accuracy = genre_accuracy(gc, cache, test, "");
+  }
+  for (const auto& [name, dir] : std::vector<std::pair<std::string, std::string>>{
+           {"pose VQ-VAE stage 1", pose_run}, {"pose VQ-VAE stage 2", root_run}, {"M2C", m2c_run}, {"SM-GPT", gpt_run}}) {
+    const std::vector<double> v = val_losses(dir);
+    StageConvergence c{name, static_cast<int64_t>(v.size())};
+    if (!v.empty()) c.last_val = v.back();
+    c.last_drop = val_drop_per_epoch(v);
+    res.stages.push_back(c);
+  }
+  io::atomic_write_text(ev + "/metrics.json",
+                        io::Json{{"synthetic", true},
+                                 {"model", metric_set_json(res.model)},
+                                 {"gt_test", metric_set_json(res.gt)},
+                                 {"random_codes", metric_set_json(res.random)},
+                                 {"mismatched_gt", metric_set_json(res.mismatched)},
+                                 {"gt_codes_decoded", metric_set_json(res.reconstruction)},
+                                 {"decoded_body_gt_root", metric_set_json(res.recon_body_gt_root)},
+                                 {"gt_body_decoded_root", metric_set_json(res.recon_gt_body_root)},
+                                 {"reconstruction_r2", {{"up", res.recon_r2_up}, {"down", res.recon_r2_down}}},
+                                 {"genre_accuracy", {{"generated", res.genre_accuracy}, {"gt_test", res.gt_genre_accuracy}}}}
+                                .dump(2) + "\n");
   clock.end(false);
 
   // 9. report: figures, viewer, report.md
@@ -373,18 +488,22 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
 
   // report.md
   res.seconds = clock.elapsed();
-  const std::vector<std::string> hdr = {"set (SYNTHETIC corpus)", "FID_k ↓", "FID_g ↓", "Div_k ↑", "Div_g ↑", "BAS ↑"};
+  const std::vector<std::string> hdr = {"set (SYNTHETIC corpus)", "FID_k ↓", "FID_g ↓", "Div_k ↑",
+                                        "Div_g ↑",                "BAS ↑",   "GT geom. const."};
   Table rows;
   auto row = [&](const std::string& name, const MetricSet& m) {
     std::vector<std::string> r = {name};
     for (auto& c : metric_cells(m)) r.push_back(c);
+    r.push_back(m.constant_gt_geometric >= 0 ? std::to_string(m.constant_gt_geometric) + " / 32" : "-");
     rows.push_back(r);
   };
-  row("M2C + SM-GPT (trained, tiny)", res.model);
   row("GT test dances", res.gt);
-  row("random pose codes, decoded", res.random);
   row("GT dances of other songs + test music", res.mismatched);
+  row("M2C + SM-GPT (trained, tiny)", res.model);
+  row("random pose codes, decoded", res.random);
   row("(diagnostic) GT dances encoded + decoded by the pose VQ-VAE", res.reconstruction);
+  row("(diagnostic) decoded body on the GT root path", res.recon_body_gt_root);
+  row("(diagnostic) GT body on the decoded root path", res.recon_gt_body_root);
   std::ostringstream md;
   md << "# m2c demo report — SYNTHETIC corpus\n\n"
      << "**Every number in this report comes from the SYNTHETIC corpus** (`m2c synth`, seed " << cfg.synth_seed
@@ -392,35 +511,77 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
      << " s), not from AIST++; they are not comparable with the paper's numbers.\n\n"
      << "Configs: `" << cfg.config_dir << "`; " << test.size() << " test sequences (test + val), GT set: "
      << cache.split("gt").size() << " sequences. Wall time of this run: " << format_duration(res.seconds)
-     << " (stages reused from an earlier run are not re-timed).\n\n"
-     << "## Evaluation (Bailando protocol, same evaluator for every row; SYNTHETIC)\n\n"
-     << markdown_table(hdr, rows) << "\n";
-  const double dfid = res.random.fid_k - res.model.fid_k;
-  const bool beats_fid = res.model.fid_k < res.random.fid_k;
-  const bool have_bas = res.model.bas && res.random.bas;
-  const bool beats_bas = have_bas && *res.model.bas > *res.random.bas;
-  md << "### Trained model vs random pose codes (SYNTHETIC)\n\n"
-     << "- FID_k: " << fmt(res.model.fid_k) << " vs " << fmt(res.random.fid_k) << " — "
-     << (beats_fid ? "the model is better (lower) by " : "the model does NOT beat the random row; it is worse by ")
-     << fmt(std::fabs(dfid)) << " (" << fmt(100.0 * std::fabs(dfid) / std::max(1e-12, res.random.fid_k), 1)
-     << "% of the random row).\n";
-  if (have_bas) {
-    const double db = *res.model.bas - *res.random.bas;
-    md << "- BAS: " << fmt(*res.model.bas, 4) << " vs " << fmt(*res.random.bas, 4) << " — "
-       << (beats_bas ? "the model is better (higher) by " : "the model does NOT beat the random row; it is lower by ")
-       << fmt(std::fabs(db), 4) << ".\n";
-  } else {
-    md << "- BAS: not available.\n";
+     << " (stages reused from an earlier run are not re-timed).\n\n";
+  // Training: did each stage converge?
+  Table st;
+  bool all_converged = true;
+  for (const auto& c : res.stages) {
+    all_converged = all_converged && c.converged();
+    st.push_back({c.name, std::to_string(c.epochs), std::isfinite(c.last_val) ? fmt(c.last_val, 4) : "-",
+                  std::isfinite(c.last_drop) ? fmt(100.0 * c.last_drop, 2) + " %" : "-",
+                  c.converged() ? "yes" : "**no**"});
   }
-  if (!beats_fid && res.reconstruction.fid_k >= res.random.fid_k)
-    md << "- Why: the diagnostic row (GT test dances encoded and decoded by the pose VQ-VAE) has FID_k "
-       << fmt(res.reconstruction.fid_k) << ", already no better than random codes: the pose VQ-VAE's decoder is the "
-          "ceiling of any generated dance, so with these tiny settings the pose VQ-VAE, not the GPT, is the bottleneck.\n";
-  md << "- Note: FID_g / Div_g are huge when some GT geometric features are constant over the SYNTHETIC GT set (the "
-        "reference divides by std + 1e-10; the evaluator warns about each such feature).\n";
-  md << "- Verdict: " << (beats_fid && beats_bas ? "the trained model beats random codes on both FID_k and BAS."
-                                                 : "the trained model does NOT beat random codes on both FID_k and BAS "
-                                                   "(see the numbers above; the tiny configs need more training).")
+  md << "## Training (did each stage finish?)\n\n"
+     << "A stage counts as finished when its validation loss falls less than 2 % per epoch at the end (the "
+        "least-squares slope through its last 5 epochs, relative to their mean; a rising loss counts as finished).\n\n"
+     << markdown_table({"stage", "epochs", "last val loss", "fall per epoch (last 5)", "converged"}, st) << "\n"
+     << (all_converged ? "Every stage converged by this rule.\n\n"
+                       : "**Not every stage converged**: the numbers of the stages marked *no* (and of every stage "
+                         "after them) are those of an unfinished model.\n\n");
+  md << "## Evaluation (Bailando protocol, same evaluator for every row; SYNTHETIC)\n\n"
+     << markdown_table(hdr, rows) << "\n"
+     << "*GT geom. const.*: geometric features (of 32) that are constant over the GT set; the protocol divides "
+        "them by std + 1e-10, so a corpus with constant features cannot measure them and FID_g explodes.\n\n"
+     << "Reconstruction R² of the decoded root-relative joints on the test set: upper body " << fmt(res.recon_r2_up, 3)
+     << ", lower body " << fmt(res.recon_r2_down, 3) << ".\n\n"
+     << "Genre accuracy (the corpus's nearest-centroid classifier, fit on the train split; chance "
+     << fmt(1.0 / static_cast<double>(std::max<size_t>(1, cfg.synth.genres.size())), 2)
+     << "): generated dances " << fmt(res.genre_accuracy, 3) << ", GT test dances " << fmt(res.gt_genre_accuracy, 3)
+     << ".\n\n";
+  // The targets of issue 15, against the trivial baseline and GT first.
+  struct Target {
+    std::string what;
+    double got, bound;
+    bool upper;  // got must be <= bound (else >=)
+  };
+  const MetricSet& base = res.mismatched;
+  const double base_bas = base.bas.value_or(NAN), model_bas = res.model.bas.value_or(NAN);
+  const std::vector<Target> targets = {
+      {"reconstruction FID_k ≤ 1.5 × other-songs baseline", res.reconstruction.fid_k, 1.5 * base.fid_k, true},
+      {"reconstruction FID_g ≤ 1.5 × other-songs baseline", res.reconstruction.fid_g, 1.5 * base.fid_g, true},
+      {"generated FID_k ≤ 3 × other-songs baseline", res.model.fid_k, 3 * base.fid_k, true},
+      {"generated FID_g ≤ 3 × other-songs baseline", res.model.fid_g, 3 * base.fid_g, true},
+      {"generated Div_k ≥ 0.8 × GT's", res.model.div_k, 0.8 * res.gt.div_k, false},
+      {"generated BAS ≥ other-songs baseline + 0.2", model_bas, base_bas + 0.2, false},
+      {"generated genre accuracy ≥ 0.6", res.genre_accuracy, 0.6, false}};
+  Table tt;
+  int met = 0;
+  for (const auto& t : targets) {
+    const bool ok = std::isfinite(t.got) && (t.upper ? t.got <= t.bound : t.got >= t.bound);
+    met += ok;
+    const std::string by = !std::isfinite(t.got) ? "-"
+                           : ok             ? "met"
+                           : t.upper        ? "missed: " + fmt(t.got / t.bound, 2) + " × the bound"
+                                            : "missed by " + fmt(t.bound - t.got, 3);
+    tt.push_back({t.what, fmt(t.got, 3), fmt(t.bound, 3), by});
+  }
+  md << "## The trained model against its own data (SYNTHETIC)\n\n"
+     << "The first comparison is with the trivial baseline (GT dances of other songs on the test music) and with GT "
+        "itself; random codes come last.\n\n"
+     << markdown_table({"target", "value", "bound", "result"}, tt) << "\n"
+     << met << " of " << targets.size() << " targets met.";
+  if (res.reconstruction.fid_k > 1.5 * base.fid_k)
+    md << " The pose VQ-VAE's reconstruction is the ceiling of every generated dance; it misses its own target, so "
+          "the generated rows cannot be better than it (see the two diagnostic rows for whether the body or the root "
+          "path carries the error).";
+  if (std::isfinite(res.genre_accuracy) && res.genre_accuracy < 0.6)
+    md << " A low generated-genre accuracy means the GPT does not follow the music's genre.";
+  md << "\n\n";
+  const bool beats_fid = res.model.fid_k < res.random.fid_k;
+  const bool beats_bas = res.model.bas && res.random.bas && *res.model.bas > *res.random.bas;
+  md << "Against random pose codes: FID_k " << fmt(res.model.fid_k) << " vs " << fmt(res.random.fid_k) << ", BAS "
+     << (res.model.bas ? fmt(*res.model.bas, 4) : "-") << " vs " << (res.random.bas ? fmt(*res.random.bas, 4) : "-")
+     << " (" << (beats_fid && beats_bas ? "better on both" : "NOT better on both") << ")."
      << "\n\n## Figures (SYNTHETIC)\n\n"
      << "- Paper Fig. 3, MFCC mean per coefficient before / after the new norm (all songs, train-split stats): "
         "![](figures/fig3_mfcc_before.svg) ![](figures/fig3_mfcc_after.svg)\n"

@@ -60,10 +60,20 @@ TEST(DemoSlow, ReducedDemoWritesReportFiguresViewerAndResumes) {
     const size_t p = md.find(row);
     ASSERT_NE(p, std::string::npos) << row;
     const std::string line = md.substr(p, md.find('\n', p) - p);
-    EXPECT_TRUE(std::regex_search(line, std::regex(R"(\| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]\.[0-9]{4} \|$)")))
+    EXPECT_TRUE(std::regex_search(line, std::regex(R"(\| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]+\.[0-9]+ \| [0-9]\.[0-9]{4} \| [0-9]+ / 32 \|$)")))
         << line;
   }
-  EXPECT_NE(md.find("FID_k: "), std::string::npos);
+  for (const char* row : {"| (diagnostic) GT dances encoded + decoded by the pose VQ-VAE |",
+                          "| (diagnostic) decoded body on the GT root path |",
+                          "| (diagnostic) GT body on the decoded root path |"})
+    EXPECT_NE(md.find(row), std::string::npos) << row;
+  for (const char* s : {"## Training (did each stage finish?)", "| pose VQ-VAE stage 1 | 1 |", "Reconstruction R²",
+                        "Genre accuracy", "| generated genre accuracy ≥ 0.6 |", "targets met"})
+    EXPECT_NE(md.find(s), std::string::npos) << s;
+  EXPECT_EQ(r.stages.size(), 4u);
+  EXPECT_TRUE(std::isfinite(r.recon_r2_up) && r.recon_r2_up <= 1.0);
+  EXPECT_TRUE(r.genre_accuracy >= 0.0 && r.genre_accuracy <= 1.0);
+  EXPECT_TRUE(r.gt_genre_accuracy >= 0.0 && r.gt_genre_accuracy <= 1.0);
   for (const char* f : {"fig3_mfcc_before", "fig3_mfcc_after", "curve_pose_vqvae", "curve_pose_vqvae_root", "curve_m2c",
                         "curve_smgpt"}) {
     const std::string s = m2c::io::read_text_file(out + "/figures/" + f + ".svg");

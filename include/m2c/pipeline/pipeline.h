@@ -73,7 +73,7 @@ struct DemoConfig {
   int64_t synth_seed = 0;
   std::string config_dir = "configs/tiny";
   int epochs_pose = 0, epochs_root = 0, epochs_m2c = 0;  // 0: the config's
-  int epochs_gpt = 5;  // sized so the default demo fits 15 min on 2 busy cores (tiny config: 8)
+  int epochs_gpt = 0;
   // Extra "key=value" overrides of each stage's run config (after the epochs above); none by
   // default, so the demo's runs are exactly configs/tiny's (and `m2c ablate` can reuse them).
   std::vector<std::string> pose_set, root_set, m2c_set, gpt_set;
@@ -101,12 +101,13 @@ struct DemoConfig {
   }
 };
 
-// Whether a training stage ran to convergence: its val loss fell less than 2 % in the last epoch.
+// Whether a training stage ran to convergence: its val loss falls less than 2 % per epoch at the
+// end (least-squares slope through the last 5 epochs over their mean; rising counts as done).
 struct StageConvergence {
   std::string name;
   int64_t epochs = 0;            // epochs with a val loss
   double last_val = NAN;         // val loss of the last epoch
-  double last_drop = NAN;        // (previous - last) / previous, NAN with fewer than 2 epochs
+  double last_drop = NAN;        // relative fall per epoch at the end, NAN with fewer than 2 epochs
   bool converged() const { return std::isfinite(last_drop) && last_drop < 0.02; }
 };
 
