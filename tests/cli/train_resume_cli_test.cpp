@@ -129,16 +129,9 @@ TEST(CliTrainResume, RemovesStaleTempFilesAndResumesAFinishedRunWithoutChange) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   // The temp files of a killed writer (a child that has exited and been waited for) and of a
   // live one (a child that sleeps until the end of the test).
-  const pid_t dead = ::fork();
-  ASSERT_GE(dead, 0);
-  if (dead == 0) ::_exit(0);
-  ASSERT_EQ(::waitpid(dead, nullptr, 0), dead);
-  const pid_t live = ::fork();
-  ASSERT_GE(live, 0);
-  if (live == 0) {
-    ::pause();
-    ::_exit(0);
-  }
+  const int dead = testing::reaped_child_pid();
+  testing::SleepingChild child;
+  const int live = child.pid();
   const std::string stale1 = str_cat(run, "/checkpoint.safetensors.tmp.", dead);
   const std::string stale2 = str_cat(run, "/checkpoint_e4.safetensors.tmp.", dead);
   const std::string busy = str_cat(run, "/checkpoint.safetensors.tmp.", live);
@@ -151,8 +144,7 @@ TEST(CliTrainResume, RemovesStaleTempFilesAndResumesAFinishedRunWithoutChange) {
   ASSERT_EQ(::stat(checkpoint_path(run).c_str(), &st0), 0);
 
   r = train(cfg, run, true);
-  ::kill(live, SIGKILL);
-  ::waitpid(live, nullptr, 0);
+  child.stop();
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find(str_cat("run '", run, "' is complete (epoch 4 of 4); nothing to train")), std::string::npos)
       << r.err;

@@ -1,6 +1,7 @@
 // Implementation of the shared test helpers.
 #include "common/test_util.h"
 
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -78,6 +79,30 @@ CliResult run_m2c(const std::vector<std::string>& args) {
   r.err = slurp(dir + "/err");
   fs::remove_all(dir);
   return r;
+}
+
+int reaped_child_pid() {
+  const pid_t p = ::fork();
+  if (p < 0) throw std::runtime_error("fork failed");
+  if (p == 0) ::_exit(0);
+  if (::waitpid(p, nullptr, 0) != p) throw std::runtime_error("waitpid failed");
+  return p;
+}
+
+SleepingChild::SleepingChild() {
+  pid_ = ::fork();
+  if (pid_ < 0) throw std::runtime_error("fork failed");
+  if (pid_ == 0) {
+    ::pause();
+    ::_exit(0);
+  }
+}
+
+void SleepingChild::stop() {
+  if (pid_ <= 0) return;
+  ::kill(pid_, SIGKILL);
+  ::waitpid(pid_, nullptr, 0);
+  pid_ = -1;
 }
 
 Diff compare(const std::vector<double>& a, const std::vector<double>& b) {

@@ -27,6 +27,22 @@ struct CliResult {
 };
 CliResult run_m2c(const std::vector<std::string>& args);
 
+// Pids for the tests of stale temp-file cleanup: the pid of a child that has exited and been
+// reaped (it names no process), and a child that sleeps until stop() or destruction.
+int reaped_child_pid();
+class SleepingChild {
+ public:
+  SleepingChild();
+  ~SleepingChild() { stop(); }
+  SleepingChild(const SleepingChild&) = delete;
+  SleepingChild& operator=(const SleepingChild&) = delete;
+  int pid() const { return pid_; }
+  void stop();  // kills and reaps the child (idempotent)
+
+ private:
+  int pid_ = -1;
+};
+
 // Max |a-b| and the index where it occurs; sizes must match.
 struct Diff {
   double max_abs = 0, max_rel = 0;

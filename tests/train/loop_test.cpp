@@ -333,16 +333,9 @@ TEST(Loop, ResumeRemovesTheTempFilesOfKilledWriters) {
   run_loop(a, c, cfg, dir, false);
   // Writers that are gone: a child that exited (and was waited for), and this process (a pid of
   // an earlier process reused); one that runs: a child that sleeps until the end of the test.
-  const pid_t dead = ::fork();
-  ASSERT_GE(dead, 0);
-  if (dead == 0) ::_exit(0);
-  ASSERT_EQ(::waitpid(dead, nullptr, 0), dead);
-  const pid_t live = ::fork();
-  ASSERT_GE(live, 0);
-  if (live == 0) {
-    ::pause();
-    ::_exit(0);
-  }
+  const int dead = testing::reaped_child_pid();
+  testing::SleepingChild child;
+  const int live = child.pid();
   const std::vector<std::string> gone = {str_cat(dir, "/checkpoint.safetensors.tmp.", dead),
                                          str_cat(dir, "/checkpoint_e2.safetensors.tmp.", dead),
                                          str_cat(dir, "/metrics.jsonl.tmp.", ::getpid())};
@@ -356,8 +349,7 @@ TEST(Loop, ResumeRemovesTheTempFilesOfKilledWriters) {
   ToyTask b(3);
   run_loop(b, c2, cfg, dir, true);
   const std::string err = ::testing::internal::GetCapturedStderr();
-  ::kill(live, SIGKILL);
-  ::waitpid(live, nullptr, 0);
+  child.stop();
   for (const auto& p : gone) EXPECT_FALSE(io::file_exists(p)) << p;
   for (const auto& p : kept) EXPECT_TRUE(io::file_exists(p)) << p;
   EXPECT_NE(err.find(str_cat("removed 3 temp files of killed writes (300 bytes) from '", dir, "'")),
