@@ -256,7 +256,10 @@ TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
   const std::vector<std::string> sets = {cache, "data.pose_vqvae_run=" + root + "/pose",
                                          "data.m2c_run=" + root + "/m2c", "train.epochs=1",
                                          "train.batch_size=7", "train.max_steps=6", "train.log_every=1",
-                                         "train.val_batches=2"};
+                                         "train.val_batches=2",
+                                         // Bailando's window bound keeps the epoch within max_steps,
+                                         // so it ends and validates (tiny's windows cover whole dances).
+                                         "data.windows.reference_start_bound=true"};
   const std::string cfg = tiny("smgpt.json");
   train(0, cfg, sets, root + "/one");
   train(2, cfg, sets, root + "/two");
