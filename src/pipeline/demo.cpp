@@ -72,9 +72,17 @@ std::vector<float> read_feat(const std::string& path, int64_t* T) {
   return a.to_f32();
 }
 
-// A run's metrics.jsonl as training-curve series (loss per step, val_loss where logged).
-std::vector<Series> curves(const std::string& run_dir) {
+// A run's metrics.jsonl as training-curve series: the loss per logged step, and the val loss
+// per epoch (the val rows) at the step it was logged.
+struct RunCurves {
   Series loss{"train loss", {}, {}}, val{"val loss", {}, {}};
+  std::vector<Series> plotted() const {  // the val series only where the run validated
+    return val.x.empty() ? std::vector<Series>{loss} : std::vector<Series>{loss, val};
+  }
+};
+RunCurves read_curves(const std::string& run_dir) {
+  RunCurves c;
+  Series &loss = c.loss, &val = c.val;
   std::istringstream is(io::read_text_file(train::metrics_path(run_dir)));
   std::string line;
   while (std::getline(is, line)) {
@@ -91,9 +99,7 @@ std::vector<Series> curves(const std::string& run_dir) {
       val.y.push_back(j["val_loss"].get<double>());
     }
   }
-  std::vector<Series> r = {loss};
-  if (!val.x.empty()) r.push_back(val);
-  return r;
+  return c;
 }
 
 // Decodes uniformly random pose codes (T7 + 1 per stream, like a generated dance) for every
@@ -228,20 +234,6 @@ double val_drop_per_epoch(const std::vector<double>& v) {
   return -(sxy / sxx) / std::fabs(my);
 }
 
-// A run's validation loss per epoch (metrics.jsonl rows with split "val"), in epoch order.
-std::vector<double> val_losses(const std::string& run_dir) {
-  std::vector<double> v;
-  std::istringstream is(io::read_text_file(train::metrics_path(run_dir)));
-  std::string line;
-  while (std::getline(is, line)) {
-    if (line.empty()) continue;
-    const io::Json j = io::parse_json_text(line, train::metrics_path(run_dir));
-    if (j.contains("split") && j["split"] == "val" && j.contains("val_loss") && j["val_loss"].is_number())
-      v.push_back(j["val_loss"].get<double>());
-  }
-  return v;
-}
-
 void link_row(const std::string& out_dir, const std::vector<std::pair<std::string, std::string>>& name_target) {
   io::make_dirs(out_dir);
   for (const auto& [name, target] : name_target) {
@@ -358,10 +350,18 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     res.genre_accuracy = genre_accuracy(gc, cache, test, gen_dir);
     res.gt_genre_accuracy = genre_accuracy(gc, cache, test, "");
   }
-  for (const auto& [name, dir] : std::vector<std::pair<std::string, std::string>>{
-           {"pose VQ-VAE stage 1", pose_run}, {"pose VQ-VAE stage 2", root_run}, {"M2C", m2c_run}, {"SM-GPT", gpt_run}}) {
-    const std::vector<double> v = val_losses(dir);
-    StageConvergence c{name, static_cast<int64_t>(v.size())};
+  // The trained stages: report name, figure name, and their curves (read once).
+  struct Trained {
+    std::string name, fig;
+    RunCurves curves;
+  };
+  const std::vector<Trained> trained = {{"pose VQ-VAE stage 1", "pose_vqvae", read_curves(pose_run)},
+                                        {"pose VQ-VAE stage 2", "pose_vqvae_root", read_curves(root_run)},
+                                        {"M2C", "m2c", read_curves(m2c_run)},
+                                        {"SM-GPT", "smgpt", read_curves(gpt_run)}};
+  for (const Trained& t : trained) {
+    const std::vector<double>& v = t.curves.val.y;
+    StageConvergence c{t.name, static_cast<int64_t>(v.size())};
     if (!v.empty()) c.last_val = v.back();
     c.last_drop = val_drop_per_epoch(v);
     res.stages.push_back(c);
@@ -464,12 +464,10 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                         svg_stacked_bars(genres, bars2, code_names, true,
                                          {"Fig. 5 (SYNTHETIC): share of each C2 code per genre (test songs)", "genre",
                                           "share of frames"}));
-  const std::vector<std::pair<std::string, std::string>> run_list = {
-      {"pose_vqvae", pose_run}, {"pose_vqvae_root", root_run}, {"m2c", m2c_run}, {"smgpt", gpt_run}};
-  for (const auto& [name, dir] : run_list) {
-    PlotOptions o{"training curve (SYNTHETIC): " + name, "step", "loss"};
+  for (const Trained& t : trained) {
+    PlotOptions o{"training curve (SYNTHETIC): " + t.fig, "step", "loss"};
     o.log_y = true;
-    io::atomic_write_text(figs + "/curve_" + name + ".svg", svg_line_plot(curves(dir), o));
+    io::atomic_write_text(figs + "/curve_" + t.fig + ".svg", svg_line_plot(t.curves.plotted(), o));
   }
   // viewer.html
   ViewerInput vi;
@@ -543,21 +541,25 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     std::string what;
     double got, bound;
     bool upper;  // got must be <= bound (else >=)
+    bool met() const { return std::isfinite(got) && (upper ? got <= bound : got >= bound); }
   };
   const MetricSet& base = res.mismatched;
   const double base_bas = base.bas.value_or(NAN), model_bas = res.model.bas.value_or(NAN);
+  const Target recon_fid_k{"reconstruction FID_k ≤ 1.5 × other-songs baseline", res.reconstruction.fid_k,
+                           1.5 * base.fid_k, true};
+  const Target genre{"generated genre accuracy ≥ 0.6", res.genre_accuracy, 0.6, false};
   const std::vector<Target> targets = {
-      {"reconstruction FID_k ≤ 1.5 × other-songs baseline", res.reconstruction.fid_k, 1.5 * base.fid_k, true},
+      recon_fid_k,
       {"reconstruction FID_g ≤ 1.5 × other-songs baseline", res.reconstruction.fid_g, 1.5 * base.fid_g, true},
       {"generated FID_k ≤ 3 × other-songs baseline", res.model.fid_k, 3 * base.fid_k, true},
       {"generated FID_g ≤ 3 × other-songs baseline", res.model.fid_g, 3 * base.fid_g, true},
       {"generated Div_k ≥ 0.8 × GT's", res.model.div_k, 0.8 * res.gt.div_k, false},
       {"generated BAS ≥ other-songs baseline + 0.2", model_bas, base_bas + 0.2, false},
-      {"generated genre accuracy ≥ 0.6", res.genre_accuracy, 0.6, false}};
+      genre};
   Table tt;
   int met = 0;
   for (const auto& t : targets) {
-    const bool ok = std::isfinite(t.got) && (t.upper ? t.got <= t.bound : t.got >= t.bound);
+    const bool ok = t.met();
     met += ok;
     const std::string by = !std::isfinite(t.got) ? "-"
                            : ok             ? "met"
@@ -570,11 +572,11 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
         "itself; random codes come last.\n\n"
      << markdown_table({"target", "value", "bound", "result"}, tt) << "\n"
      << met << " of " << targets.size() << " targets met.";
-  if (res.reconstruction.fid_k > 1.5 * base.fid_k)
+  if (!recon_fid_k.met())
     md << " The pose VQ-VAE's reconstruction is the ceiling of every generated dance; it misses its own target, so "
           "the generated rows cannot be better than it (see the two diagnostic rows for whether the body or the root "
           "path carries the error).";
-  if (std::isfinite(res.genre_accuracy) && res.genre_accuracy < 0.6)
+  if (std::isfinite(genre.got) && !genre.met())
     md << " A low generated-genre accuracy means the GPT does not follow the music's genre.";
   md << "\n\n";
   const bool beats_fid = res.model.fid_k < res.random.fid_k;
