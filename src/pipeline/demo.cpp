@@ -213,8 +213,8 @@ double genre_accuracy(const data::GenreClassifier& gc, const data::Cache& cache,
   return seqs.empty() ? NAN : static_cast<double>(right) / static_cast<double>(seqs.size());
 }
 
-// The relative fall of the val loss per epoch at the end of a run: minus the least-squares slope
-// through the last (up to 5) epochs, divided by their mean (one epoch's noise does not decide).
+}  // namespace
+
 double val_drop_per_epoch(const std::vector<double>& v) {
   const size_t n = std::min<size_t>(5, v.size());
   if (n < 2) return NAN;
@@ -233,6 +233,8 @@ double val_drop_per_epoch(const std::vector<double>& v) {
   }
   return -(sxy / sxx) / std::fabs(my);
 }
+
+namespace {
 
 void link_row(const std::string& out_dir, const std::vector<std::pair<std::string, std::string>>& name_target) {
   io::make_dirs(out_dir);

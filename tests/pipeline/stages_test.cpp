@@ -3,6 +3,7 @@
 // dir) is reused where it is, not retrained; another config or upstream key trains anew.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 
 #include "common/test_util.h"
@@ -56,6 +57,23 @@ TEST(Stages, AFinishedRunWithTheSameKeyIsReusedFromASiblingFolder) {
   m2c::io::atomic_write_text(m2c::train::metrics_path(a.run_dir), "{}\n");
   EXPECT_EQ(p::find_finished_run(d + "/runs", a.key), "");
   EXPECT_EQ(p::find_finished_run(d + "/no_such_dir", a.key), "");
+}
+
+TEST(Demo, ValDropPerEpochIsTheRelativeSlopeOfTheLastFiveEpochs) {
+  using m2c::pipeline::val_drop_per_epoch;
+  EXPECT_TRUE(std::isnan(val_drop_per_epoch({})));
+  EXPECT_TRUE(std::isnan(val_drop_per_epoch({3.0})));
+  EXPECT_DOUBLE_EQ(val_drop_per_epoch({2.0, 1.0}), 1.0 / 1.5);
+  // Only the last 5 count: slope -1 around a mean of 8.
+  EXPECT_DOUBLE_EQ(val_drop_per_epoch({100.0, 50.0, 10.0, 9.0, 8.0, 7.0, 6.0}), 1.0 / 8.0);
+  // Noise around a flat end averages out; a rising end is negative.
+  EXPECT_NEAR(val_drop_per_epoch({1.0, 1.05, 0.95, 1.05, 0.95}), 0.01, 1e-12);
+  EXPECT_LT(val_drop_per_epoch({5.0, 5.5, 6.0}), 0.0);
+  m2c::pipeline::StageConvergence c;
+  c.last_drop = 0.0199;
+  EXPECT_TRUE(c.converged());
+  c.last_drop = 0.02;
+  EXPECT_FALSE(c.converged());
 }
 
 TEST(Ablate, SynthKeysAreParsedStrictly) {

@@ -103,6 +103,11 @@ struct DemoConfig {
 
 // Whether a training stage ran to convergence: its val loss falls less than 2 % per epoch at the
 // end (least-squares slope through the last 5 epochs over their mean; rising counts as done).
+// The relative fall of a val-loss curve per epoch at its end: minus the least-squares slope
+// through the last (up to 5) values, divided by their mean |.| (one epoch's noise does not
+// decide); NAN with fewer than 2 values.
+double val_drop_per_epoch(const std::vector<double>& val_losses);
+
 struct StageConvergence {
   std::string name;
   int64_t epochs = 0;            // epochs with a val loss
