@@ -20,12 +20,14 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
+#include <string>
 #include <thread>
 #include <tuple>
 #include <utility>
 #include <vector>
 
 #include "m2c/base/error.h"
+#include "m2c/base/log.h"
 #include "m2c/base/parallel.h"
 
 // GCC 12 flags the intentionally undefined vectors inside its own AVX-512 intrinsics (masked
@@ -34,6 +36,7 @@
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #if defined(__AVX512F__)
+#include <cpuid.h>
 #include <immintrin.h>
 #define M2C_GEMM_PACKED 1
 #else
@@ -88,11 +91,12 @@ struct PackBuf {
   }
 };
 
-// Chunk boundaries of the inner dimension: nk chunks of nearly equal size <= kKc.
-inline int64_t n_kchunks(int64_t K) { return (K + kKc - 1) / kKc; }
-inline int64_t kchunk_begin(int64_t K, int64_t c) {
-  const int64_t nk = n_kchunks(K);
-  const int64_t base = K / nk, extra = K % nk;  // the first `extra` chunks get one more
+// Chunk boundaries of the packed inner dimension, D steps deep (fp32: D = K values; bf16: D =
+// ceil(K / 2) pairs): nk chunks of nearly equal size <= dc (fp32: kKc; bf16: kKc16 / 2 pairs).
+inline int64_t n_kchunks(int64_t D, int64_t dc) { return (D + dc - 1) / dc; }
+inline int64_t kchunk_begin(int64_t D, int64_t dc, int64_t c) {
+  const int64_t nk = n_kchunks(D, dc);
+  const int64_t base = D / nk, extra = D % nk;  // the first `extra` chunks get one more
   return c * base + std::min(c, extra);
 }
 
@@ -272,6 +276,53 @@ void pack_b_im2col(bool tb, const Im2colOperand& im, const Im2colBits& ib, int64
   }
 }
 
+// The end of a micro-kernel: C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc :
+// += alpha acc). Shared by the fp32 and bf16 kernels (inlined into both).
+__attribute__((always_inline)) inline void store_tile(const __m512 (&acc)[kMr][2], float* C,
+                                                      int64_t ldc, int mr, int nr, float alpha,
+                                                      float beta, bool first) {
+  const __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
+  if (mr == kMr && nr == kNr) {
+    const bool ow = first && beta == 0.f, sc = first && beta != 1.f;
+#pragma GCC unroll 12
+    for (int r = 0; r < kMr; ++r) {
+      float* c = C + r * ldc;
+      if (ow) {
+        _mm512_storeu_ps(c, _mm512_mul_ps(va, acc[r][0]));
+        _mm512_storeu_ps(c + 16, _mm512_mul_ps(va, acc[r][1]));
+      } else {
+        __m512 o0 = _mm512_loadu_ps(c), o1 = _mm512_loadu_ps(c + 16);
+        if (sc) {
+          o0 = _mm512_mul_ps(vb, o0);
+          o1 = _mm512_mul_ps(vb, o1);
+        }
+        _mm512_storeu_ps(c, _mm512_fmadd_ps(va, acc[r][0], o0));
+        _mm512_storeu_ps(c + 16, _mm512_fmadd_ps(va, acc[r][1], o1));
+      }
+    }
+    return;
+  }
+  const __mmask16 m0 = nr >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << nr) - 1);
+  const __mmask16 m1 = nr >= 32 ? __mmask16(0xFFFF)
+                                : nr <= 16 ? __mmask16(0) : __mmask16((1u << (nr - 16)) - 1);
+  for (int r = 0; r < mr; ++r) {
+    float* c = C + r * ldc;
+    const __mmask16 mk[2] = {m0, m1};
+    for (int h = 0; h < 2; ++h) {
+      if (!mk[h]) continue;
+      __m512 v;
+      if (first && beta == 0.f) {
+        v = _mm512_mul_ps(va, acc[r][h]);
+      } else {
+        __m512 old = _mm512_maskz_loadu_ps(mk[h], c + 16 * h);
+        if (first && beta != 1.f) old = _mm512_mul_ps(vb, old);
+        v = _mm512_fmadd_ps(va, acc[r][h], old);
+      }
+      _mm512_mask_storeu_ps(c + 16 * h, mk[h], v);
+    }
+  }
+}
+
 // C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc : += alpha acc), acc = Ap^T Bp over kc.
 // Kept out of line: one call per kc-long loop costs nothing and keeps the tile loops small.
 __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict a,
@@ -306,51 +357,169 @@ __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict 
     b += kNr;
   }
 #undef M2C_ROW
-  if (mr == kMr && nr == kNr) {
-    const __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
-    const bool ow = first && beta == 0.f, sc = first && beta != 1.f;
-#define M2C_ST(r, x0, x1)                                                   \
-  {                                                                         \
-    float* c = C + r * ldc;                                                 \
-    if (ow) {                                                               \
-      _mm512_storeu_ps(c, _mm512_mul_ps(va, x0));                           \
-      _mm512_storeu_ps(c + 16, _mm512_mul_ps(va, x1));                      \
-    } else {                                                                \
-      __m512 o0 = _mm512_loadu_ps(c), o1 = _mm512_loadu_ps(c + 16);         \
-      if (sc) { o0 = _mm512_mul_ps(vb, o0); o1 = _mm512_mul_ps(vb, o1); }   \
-      _mm512_storeu_ps(c, _mm512_fmadd_ps(va, x0, o0));                     \
-      _mm512_storeu_ps(c + 16, _mm512_fmadd_ps(va, x1, o1));                \
-    }                                                                       \
-  }
-    M2C_ST(0, c00, c01) M2C_ST(1, c10, c11) M2C_ST(2, c20, c21) M2C_ST(3, c30, c31)
-    M2C_ST(4, c40, c41) M2C_ST(5, c50, c51) M2C_ST(6, c60, c61) M2C_ST(7, c70, c71)
-    M2C_ST(8, c80, c81) M2C_ST(9, c90, c91) M2C_ST(10, ca0, ca1) M2C_ST(11, cb0, cb1)
-#undef M2C_ST
-    return;
-  }
   const __m512 acc[kMr][2] = {{c00, c01}, {c10, c11}, {c20, c21}, {c30, c31},
                               {c40, c41}, {c50, c51}, {c60, c61}, {c70, c71},
                               {c80, c81}, {c90, c91}, {ca0, ca1}, {cb0, cb1}};
-  const __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
-  const __mmask16 m0 = nr >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << nr) - 1);
-  const __mmask16 m1 = nr >= 32 ? __mmask16(0xFFFF)
-                                : nr <= 16 ? __mmask16(0) : __mmask16((1u << (nr - 16)) - 1);
-  for (int r = 0; r < mr; ++r) {
-    float* c = C + r * ldc;
-    const __mmask16 mk[2] = {m0, m1};
-    for (int h = 0; h < 2; ++h) {
-      if (!mk[h]) continue;
-      __m512 v;
-      if (first && beta == 0.f) {
-        v = _mm512_mul_ps(va, acc[r][h]);
-      } else {
-        __m512 old = _mm512_maskz_loadu_ps(mk[h], c + 16 * h);
-        if (first && beta != 1.f) old = _mm512_mul_ps(vb, old);
-        v = _mm512_fmadd_ps(va, acc[r][h], old);
+  store_tile(acc, C, ldc, mr, nr, alpha, beta, first);
+}
+
+// ---- bf16: the same panels, each 32-bit word a pair (k, k+1) of bfloat16 ----
+// A pair word holds op(X)(., k) in its low half and op(X)(., k + 1) in its high half, k even
+// relative to the chunk start; a missing k + 1 (K odd) is zero. Ap panels (kcp, kMr) and Bp
+// panels (kcp, kNr) of words, kcp = pairs of the chunk, so every offset of the fp32 code holds
+// in words. Values are rounded to nearest even while packed (vcvtne2ps2bf16, which also flushes
+// fp32 denormals to zero, as vdpbf16ps's DAZ would); a bf16-stored operand is widened exactly
+// first and goes through the same conversion (an identity on it). These functions carry their
+// own target attribute so the library builds without -mavx512bf16; they run only when CPUID
+// reports AVX512_BF16.
+#define M2C_BF16_TARGET __attribute__((target("avx512f,avx512bw,avx512vl,avx512bf16")))
+
+constexpr int64_t kKc16 = 1024;  // max inner chunk of a bf16 product (k values; 512 pairs)
+
+// One stored row of a bf16-path operand: load(c, m) = 16 values from column c as fp32 (lanes
+// outside m zero).
+struct RowF32 {
+  const float* p;
+  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const { return _mm512_maskz_loadu_ps(m, p + c); }
+};
+struct RowU16 {
+  const uint16_t* p;
+  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
+    const __m512i w = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(m, p + c));
+    return _mm512_castsi512_ps(_mm512_slli_epi32(w, 16));
+  }
+};
+struct RowIm2col {  // one (channel, tap) row of an im2col matrix: x shifted, validity bits
+  const float* p;
+  const uint8_t* bits;
+  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
+    return _mm512_maskz_loadu_ps(m & __mmask16(bits_at(bits, c)), p + c);
+  }
+};
+
+// A stored matrix (row r at x + r ld) or the im2col matrix, row by row.
+template <class T, class Row>
+struct SrcMat {
+  const T* x;
+  int64_t ld;
+  Row row(int64_t r) const { return {x + r * ld}; }
+};
+using SrcF32 = SrcMat<float, RowF32>;
+using SrcU16 = SrcMat<uint16_t, RowU16>;
+struct SrcIm2col {
+  const Im2colOperand* im;
+  const Im2colBits* ib;
+  RowIm2col row(int64_t r) const {
+    const int64_t c = r / im->K, k = r % im->K;
+    return {im->x + c * im->ldx + k * im->d - im->p, ib->tap(k)};
+  }
+};
+
+// 32 values (two vectors lo, hi) rounded to bf16: 16 words, word i = (value 2i, value 2i + 1).
+M2C_BF16_TARGET inline __m512 to_pairs(__m512 lo, __m512 hi) {
+  return _mm512_castsi512_ps((__m512i)_mm512_cvtne2ps_pbh(hi, lo));
+}
+
+inline int clamp_lanes(int64_t n) { return static_cast<int>(std::clamp<int64_t>(n, 0, 32)); }
+
+// Rows r0 .. r0 + rows (<= 16) of s, whose stored rows run along k, transposed into pair words:
+// dst[p dstride + i] = (s(r0 + i, k0 + 2p), s(r0 + i, k0 + 2p + 1)) for p < kcp, i < rows; zero
+// for rows <= i < width and for k >= k0 + ke. (op(A) plain, op(B) = B^T, im2col^T.)
+template <class Src>
+M2C_BF16_TARGET void pack_pairs_t(const Src& s, int64_t r0, int rows, int64_t k0, int64_t ke,
+                                  int64_t kcp, float* dst, int64_t dstride, int width) {
+  decltype(s.row(0)) row[16];
+  for (int i = 0; i < rows; ++i) row[i] = s.row(r0 + i);
+  const __mmask16 wm = lane_mask(width);
+  for (int64_t p = 0; p < kcp; p += 16) {
+    const int left = clamp_lanes(ke - 2 * p);
+    const __mmask16 m0 = lane_mask(left), m1 = lane_mask(left - 16);
+    __m512 r[16];
+    for (int i = 0; i < 16; ++i)
+      r[i] = i < rows ? to_pairs(row[i].load(k0 + 2 * p, m0), row[i].load(k0 + 2 * p + 16, m1))
+                      : _mm512_setzero_ps();
+    transpose16(r);
+    const int np = static_cast<int>(std::min<int64_t>(16, kcp - p));
+    for (int q = 0; q < np; ++q) _mm512_mask_storeu_ps(dst + (p + q) * dstride, wm, r[q]);
+  }
+}
+
+// Columns j0 .. j0 + nc of s, whose stored rows are k, interleaved by pairs of rows into panels
+// of width W (12 or 32), panel jp at dst + jp pstride: dst[jp pstride + p W + c] = (s(k0 + 2p,
+// j), s(k0 + 2p + 1, j)), j = j0 + jp W + c; zero for columns >= nc and k >= k0 + ke.
+// (op(A) = A^T, op(B) plain, im2col.)
+template <class Src>
+M2C_BF16_TARGET void pack_pairs_n(const Src& s, int64_t j0, int64_t nc, int64_t k0, int64_t ke,
+                                  int64_t kcp, float* dst, int W, int64_t pstride) {
+  alignas(64) static constexpr uint16_t kIdx[32] = {0, 16, 1, 17, 2,  18, 3,  19, 4,  20, 5,
+                                                    21, 6, 22, 7, 23, 8,  24, 9,  25, 10, 26,
+                                                    11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+  const __m512i idx = _mm512_load_si512(kIdx);
+  for (int64_t p = 0; p < kcp; ++p) {
+    const auto ra = s.row(k0 + 2 * p);
+    const bool odd = 2 * p + 1 >= ke;  // no row k0 + 2p + 1
+    const auto rb = s.row(odd ? k0 + 2 * p : k0 + 2 * p + 1);
+    for (int64_t jr = 0; jr < nc; jr += W) {
+      float* d = dst + jr / W * pstride + p * W;
+      for (int h = 0; h < W; h += 16) {
+        const __mmask16 m = lane_mask(clamp_lanes(nc - jr - h));
+        const __m512 lo = ra.load(j0 + jr + h, m);
+        const __m512 hi = odd ? _mm512_setzero_ps() : rb.load(j0 + jr + h, m);
+        const __m512i v = _mm512_permutexvar_epi16(idx, _mm512_castps_si512(to_pairs(lo, hi)));
+        _mm512_mask_storeu_epi32(d + h, lane_mask(W - h), v);
       }
-      _mm512_mask_storeu_ps(c + 16 * h, mk[h], v);
     }
   }
+}
+
+// Calls f with the source object of a stored fp32 or bf16 operand.
+template <class F>
+void with_src(const float* f32, const uint16_t* bf16, int64_t ld, F&& f) {
+  if (bf16)
+    f(SrcU16{bf16, ld});
+  else
+    f(SrcF32{f32, ld});
+}
+
+// C tile += over kcp pairs: the fp32 micro-kernel's loop with vdpbf16ps, A broadcast by words.
+M2C_BF16_TARGET __attribute__((noinline)) void micro_kernel_bf16(
+    int64_t kcp, const float* __restrict a, const float* __restrict b, float* C, int64_t ldc,
+    int mr, int nr, float alpha, float beta, bool first) {
+  __m512 c00 = _mm512_setzero_ps(), c01 = _mm512_setzero_ps(), c10 = _mm512_setzero_ps(),
+         c11 = _mm512_setzero_ps(), c20 = _mm512_setzero_ps(), c21 = _mm512_setzero_ps(),
+         c30 = _mm512_setzero_ps(), c31 = _mm512_setzero_ps(), c40 = _mm512_setzero_ps(),
+         c41 = _mm512_setzero_ps(), c50 = _mm512_setzero_ps(), c51 = _mm512_setzero_ps(),
+         c60 = _mm512_setzero_ps(), c61 = _mm512_setzero_ps(), c70 = _mm512_setzero_ps(),
+         c71 = _mm512_setzero_ps(), c80 = _mm512_setzero_ps(), c81 = _mm512_setzero_ps(),
+         c90 = _mm512_setzero_ps(), c91 = _mm512_setzero_ps(), ca0 = _mm512_setzero_ps(),
+         ca1 = _mm512_setzero_ps(), cb0 = _mm512_setzero_ps(), cb1 = _mm512_setzero_ps();
+  const uint32_t* aw = reinterpret_cast<const uint32_t*>(a);
+#define M2C_ROW(r, x0, x1)                                                             \
+  {                                                                                    \
+    const __m512bh av = (__m512bh)_mm512_set1_epi32(int(aw[r]));                      \
+    x0 = _mm512_dpbf16_ps(x0, av, b0);                                                 \
+    x1 = _mm512_dpbf16_ps(x1, av, b1);                                                 \
+  }
+  for (int r = 0; r < mr; ++r) {
+    _mm_prefetch(reinterpret_cast<const char*>(C + r * ldc), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(C + r * ldc + nr - 1), _MM_HINT_T0);
+  }
+  for (int64_t k = 0; k < kcp; ++k) {
+    const __m512bh b0 = (__m512bh)_mm512_load_si512(b);
+    const __m512bh b1 = (__m512bh)_mm512_load_si512(b + 16);
+    _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr + 16), _MM_HINT_T0);
+    M2C_ROW(0, c00, c01) M2C_ROW(1, c10, c11) M2C_ROW(2, c20, c21) M2C_ROW(3, c30, c31)
+    M2C_ROW(4, c40, c41) M2C_ROW(5, c50, c51) M2C_ROW(6, c60, c61) M2C_ROW(7, c70, c71)
+    M2C_ROW(8, c80, c81) M2C_ROW(9, c90, c91) M2C_ROW(10, ca0, ca1) M2C_ROW(11, cb0, cb1)
+    aw += kMr;
+    b += kNr;
+  }
+#undef M2C_ROW
+  const __m512 acc[kMr][2] = {{c00, c01}, {c10, c11}, {c20, c21}, {c30, c31},
+                              {c40, c41}, {c50, c51}, {c60, c61}, {c70, c71},
+                              {c80, c81}, {c90, c91}, {ca0, ca1}, {cb0, cb1}};
+  store_tile(acc, C, ldc, mr, nr, alpha, beta, first);
 }
 
 inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
@@ -414,11 +583,15 @@ TaskGrid task_grid(int64_t M, int64_t npan, int nt) {
 // taken by running threads, so the team never deadlocks, and it never meets at a barrier.
 struct GemmJob {
   bool ta, tb;
+  bool bf16;  // the bf16 kernel: packed depth in pairs of k, panels of pair words
   int64_t M, N, K;
+  int64_t D, dc;  // packed depth (K or ceil(K / 2) pairs) and its max chunk
   float alpha, beta;
   const float* A;
+  const uint16_t* A16;  // bf16-stored A (A null then); bf16 kernel only
   int64_t lda;
   const float* B;
+  const uint16_t* B16;
   int64_t ldb;
   const Im2colOperand* im;  // B is this implicit im2col (B, ldb unused), or null
   const Im2colBits* im_bits;
@@ -426,6 +599,7 @@ struct GemmJob {
   int64_t ldc;
   float* Bp[2];
   int64_t nk, ncb, nblocks;  // inner chunks, columns per B block, B blocks
+  int64_t chunk_begin(int64_t q) const { return kchunk_begin(D, dc, q); }
   const int64_t* guided_start;     // panel where each guided row task starts (+ the end)
   std::atomic<int64_t> next{0};
   std::atomic<int64_t>* packed;    // finished pack tasks per block
@@ -473,13 +647,49 @@ BlockInfo block_info(const GemmJob& j, int64_t b, int nt) {
   return o;
 }
 
+// bf16 pack_a: Ap panels of pair words for rows [i0, i0 + mc), pairs [p0, p0 + kcp).
+void pack_a_bf16(const GemmJob& j, int64_t i0, int64_t mc, int64_t p0, int64_t kcp, float* Ap) {
+  const int64_t k0 = 2 * p0, ke = std::min(j.K, 2 * (p0 + kcp)) - k0;
+  with_src(j.A, j.A16, j.lda, [&](const auto& s) {
+    if (j.ta) {  // A stored (K, M): pairs of rows interleaved, 12 columns per panel
+      pack_pairs_n(s, i0, mc, k0, ke, kcp, Ap, kMr, kMr * kcp);
+      return;
+    }
+    for (int64_t ir = 0; ir < mc; ir += kMr)  // A stored (M, K): 12 rows transposed
+      pack_pairs_t(s, i0 + ir, static_cast<int>(std::min<int64_t>(kMr, mc - ir)), k0, ke, kcp,
+                   Ap + ir * kcp, kMr, kMr);
+  });
+}
+
+// bf16 pack_b: Bp panels of pair words for columns [j0, j0 + nc), pairs [p0, p0 + kcp).
+void pack_b_bf16(const GemmJob& j, int64_t j0, int64_t nc, int64_t p0, int64_t kcp, float* Bp,
+                 int64_t pstride) {
+  const int64_t k0 = 2 * p0, ke = std::min(j.K, 2 * (p0 + kcp)) - k0;
+  auto pack = [&](const auto& s) {
+    if (!j.tb) {  // stored rows are k: pairs of rows interleaved
+      pack_pairs_n(s, j0, nc, k0, ke, kcp, Bp, kNr, pstride);
+      return;
+    }
+    for (int64_t jr = 0; jr < nc; jr += kNr)  // stored rows are columns: 16 at a time transposed
+      for (int h = 0; h < 2; ++h)
+        pack_pairs_t(s, j0 + jr + 16 * h, static_cast<int>(std::clamp<int64_t>(nc - jr - 16 * h, 0, 16)),
+                     k0, ke, kcp, Bp + jr / kNr * pstride + 16 * h, kNr, 16);
+  };
+  if (j.im)
+    pack(SrcIm2col{j.im, j.im_bits});
+  else
+    with_src(j.B, j.B16, j.ldb, pack);
+}
+
 // Pack task t of block b: chunk q, panels [g kBGroup, ...) into Bp[b % 2] (chunk q at p0 Np).
 void run_pack(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t t) {
   const int64_t q = t / bi.groups, c = (t % bi.groups) * kBGroup * kNr;
-  const int64_t p0 = kchunk_begin(j.K, q), kc = kchunk_begin(j.K, q + 1) - p0;
+  const int64_t p0 = j.chunk_begin(q), kc = j.chunk_begin(q + 1) - p0;
   float* dst = j.Bp[b % 2] + p0 * bi.npan * kNr + c * kc;
   const int64_t nc = std::min(kBGroup * kNr, bi.nc - c);
-  if (j.im)
+  if (j.bf16)
+    pack_b_bf16(j, bi.jc + c, nc, p0, kc, dst, kNr * kc);
+  else if (j.im)
     pack_b_im2col(j.tb, *j.im, *j.im_bits, bi.jc + c, nc, p0, kc, dst, kNr * kc);
   else
     pack_b(j.tb, j.B, j.ldb, bi.jc + c, nc, p0, kc, dst, kNr * kc);
@@ -488,6 +698,8 @@ void run_pack(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t t) {
 // Tile `task` of block b: the chunks in order, each packing op(A)(its rows, chunk) into this
 // thread's buffer right before use and sweeping, per A micro-panel (L1), the B micro-panels of
 // kNsub columns (L2). Every element gets beta C + alpha sum_chunk0, then + alpha sum_chunk1, ...
+// kBf16: j.bf16 (kc and the panels in pairs); a template so the fp32 loop is untouched.
+template <bool kBf16>
 void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, float* Ap) {
   const int64_t mpan = (j.M + kMr - 1) / kMr, Np = bi.npan * kNr;
   int64_t i0, i1, c0, c1;
@@ -503,11 +715,14 @@ void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, fl
   c0 *= kNr;
   c1 = std::min(bi.nc, c1 * kNr);
   for (int64_t q = 0; q < j.nk; ++q) {
-    const int64_t p0 = kchunk_begin(j.K, q), kc = kchunk_begin(j.K, q + 1) - p0;
+    const int64_t p0 = j.chunk_begin(q), kc = j.chunk_begin(q + 1) - p0;
     const float* Bq = j.Bp[b % 2] + p0 * Np;
     for (int64_t ic = i0; ic < i1; ic += kMc) {
       const int64_t mc = std::min(kMc, i1 - ic);
-      pack_a(j.ta, j.A, j.lda, ic, mc, p0, kc, Ap);
+      if constexpr (kBf16)
+        pack_a_bf16(j, ic, mc, p0, kc, Ap);
+      else
+        pack_a(j.ta, j.A, j.lda, ic, mc, p0, kc, Ap);
       for (int64_t js = c0; js < c1; js += kNsub) {
         const int64_t je = std::min(c1, js + kNsub);
         for (int64_t ir = 0; ir < mc; ir += kMr) {
@@ -516,7 +731,8 @@ void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, fl
           float* c_row = j.C + (ic + ir) * j.ldc + bi.jc;
           for (int64_t jr = js; jr < je; jr += kNr) {
             const int nr = static_cast<int>(std::min<int64_t>(kNr, je - jr));
-            micro_kernel(kc, a, Bq + jr * kc, c_row + jr, j.ldc, mr, nr, j.alpha, j.beta, q == 0);
+            (kBf16 ? micro_kernel_bf16 : micro_kernel)(kc, a, Bq + jr * kc, c_row + jr, j.ldc, mr,
+                                                       nr, j.alpha, j.beta, q == 0);
           }
         }
       }
@@ -527,7 +743,7 @@ void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, fl
 // Every thread of the team (or the caller alone) takes tasks until the list is exhausted.
 void gemm_worker(GemmJob& j, int nt) {
   thread_local PackBuf abuf;
-  float* Ap = abuf.get(static_cast<size_t>(kMc * kchunk_begin(j.K, 1)));
+  float* Ap = abuf.get(static_cast<size_t>(kMc * j.chunk_begin(1)));
   int64_t b = 0, begin = 0;  // current block and its first task index
   BlockInfo bi = block_info(j, 0, nt);
   for (;;) {
@@ -544,7 +760,10 @@ void gemm_worker(GemmJob& j, int nt) {
       j.packed[b].fetch_add(1, std::memory_order_release);
     } else {
       wait_until(j.packed[b], bi.pack_tasks);
-      run_tile(j, bi, b, u - bi.pack_tasks, Ap);
+      if (j.bf16)
+        run_tile<true>(j, bi, b, u - bi.pack_tasks, Ap);
+      else
+        run_tile<false>(j, bi, b, u - bi.pack_tasks, Ap);
       j.computed[b].fetch_add(1, std::memory_order_release);
     }
   }
@@ -552,9 +771,10 @@ void gemm_worker(GemmJob& j, int nt) {
 
 // C (M, N) = alpha op(A) op(B) + beta C. `par`: the OpenMP threads share the work in one
 // parallel region; otherwise the calling thread does it all (same bits either way).
-// im: B is that implicit im2col operand (B and ldb are ignored).
-void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
-                 const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
+// im: B is that implicit im2col operand (B and ldb are ignored). bf16: the bf16 kernel (the
+// caller checked the CPU); otherwise A and B must be fp32.
+void packed_gemm(bool par, bool bf16, bool ta, bool tb, int64_t M, int64_t N, int64_t K,
+                 float alpha, GemmIn A, int64_t lda, GemmIn B, int64_t ldb, float beta, float* C,
                  int64_t ldc, const Im2colOperand* im = nullptr) {
   if (K == 0) {
     scale_c(M, N, beta, C, ldc);
@@ -564,14 +784,19 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
   GemmJob j;
   j.ta = ta;
   j.tb = tb;
+  j.bf16 = bf16;
   j.M = M;
   j.N = N;
   j.K = K;
+  j.D = bf16 ? (K + 1) / 2 : K;
+  j.dc = bf16 ? kKc16 / 2 : kKc;
   j.alpha = alpha;
   j.beta = beta;
-  j.A = A;
+  j.A = A.f32;
+  j.A16 = A.bf16;
   j.lda = lda;
-  j.B = B;
+  j.B = B.f32;
+  j.B16 = B.bf16;
   j.ldb = ldb;
   j.im = im;
   thread_local Im2colBits im_bits;  // the caller's, shared by its team
@@ -579,8 +804,8 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
   j.im_bits = &im_bits;
   j.C = C;
   j.ldc = ldc;
-  j.nk = n_kchunks(K);
-  j.ncb = block_cols(N, K);
+  j.nk = n_kchunks(j.D, j.dc);
+  j.ncb = block_cols(N, j.D);
   j.nblocks = (N + j.ncb - 1) / j.ncb;
   const TaskGrid g = task_grid(M, (std::min(j.ncb, N) + kNr - 1) / kNr, nt);
   std::vector<int64_t> starts;
@@ -596,7 +821,7 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
   j.packed = counters.get(2 * j.nblocks);
   j.computed = j.packed + j.nblocks;
   thread_local PackBuf bbuf[2];
-  const size_t block_floats = static_cast<size_t>(j.ncb * K);
+  const size_t block_floats = static_cast<size_t>(j.ncb * j.D);
   j.Bp[0] = bbuf[0].get(block_floats);
   j.Bp[1] = j.nblocks > 1 ? bbuf[1].get(block_floats) : j.Bp[0];
   if (nt <= 1) {
@@ -611,7 +836,7 @@ void packed_gemm(bool par, bool ta, bool tb, int64_t M, int64_t N, int64_t K, fl
 
 void gemm_block(bool ta, bool tb, int64_t m, int64_t n, int64_t k, float alpha, const float* A,
                 int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-  packed_gemm(false, ta, tb, m, n, k, alpha, A, lda, B, ldb, beta, C, ldc);
+  packed_gemm(false, false, ta, tb, m, n, k, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
 
@@ -646,58 +871,23 @@ void gemm_block(bool ta, bool tb, int64_t m, int64_t n, int64_t k, float alpha, 
 
 #endif
 
-}  // namespace
-
-void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-                 int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-  check_args(ta, tb, M, N, K, lda, ldb, ldc);
-  if (M == 0 || N == 0) return;
-  gemm_block(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
-}
-
 #if M2C_GEMM_PACKED
 // Whether the packed kernel shares a product of this many flops with the OpenMP team: big enough,
 // a team to share with, and not already inside someone's parallel region.
-static bool packed_in_parallel(double flops) {
+bool packed_in_parallel(double flops) {
   return flops >= 4.0e6 && num_threads() > 1 && !in_parallel_region();
 }
 #endif
 
-void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, const float* A,
-                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc) {
-  const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
-  M2C_CHECK(col.x != nullptr && col.T >= 1 && col.K >= 1 && col.d >= 1 && col.p >= 0 &&
-                rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,
-            "gemm_im2col: bad operand (T=", col.T, " K=", col.K, " ldx=", col.ldx, ") for ", rows,
-            " x ", L);
-  check_args(false, trans_b, M, N, Kd, lda, trans_b ? Kd : N, ldc);
-  if (M == 0 || N == 0) return;
-#if M2C_GEMM_PACKED
-  packed_gemm(packed_in_parallel(2.0 * M * N * Kd), false, trans_b, M, N, Kd, alpha, A, lda, nullptr,
-              0, beta, C, ldc, &col);
-#else
-  std::vector<float> m(static_cast<size_t>(rows * L));
-  for (int64_t r = 0; r < rows; ++r) {
-    const int64_t base = r % col.K * col.d - col.p;
-    const float* src = col.x + r / col.K * col.ldx;
-    for (int64_t l = 0; l < L; ++l) {
-      const int64_t t = l % col.T + base;
-      m[r * L + l] = t >= 0 && t < col.T ? src[l + base] : 0.f;
-    }
-  }
-  gemm(false, trans_b, M, N, Kd, alpha, A, lda, m.data(), L, beta, C, ldc);
-#endif
-}
-
-void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-          int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-  check_args(ta, tb, M, N, K, lda, ldb, ldc);
-  if (M == 0 || N == 0) return;
+// The fp32 product of fp32 operands (the kernel above, or Eigen over a fixed grid of blocks).
+void gemm_f32(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
+              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
   const double flops = 2.0 * M * N * K;
 #if M2C_GEMM_PACKED
   // Packed kernel: no element's summation order depends on the split, so the work is shared
   // by whatever threads there are.
-  packed_gemm(packed_in_parallel(flops), ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+  packed_gemm(packed_in_parallel(flops), false, ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C,
+              ldc);
 #else
   // Eigen: the grid is a function of the shape only. Split the larger output dim into nblk parts
   // (aligned to 16 columns / 8 rows, each >= 64 wide), more parts for bigger products.
@@ -728,6 +918,164 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
     }
   }
 #endif
+}
+
+// Why Precision::bf16 runs the fp32 kernel in this process, empty if it does not. Decided once:
+// CPUID leaf 7 subleaf 1, EAX bit 5 (AVX512_BF16), and M2C_DISABLE_BF16 (set and not "0").
+const std::string& bf16_fallback_reason() {
+  static const std::string reason = []() -> std::string {
+    const char* env = std::getenv("M2C_DISABLE_BF16");
+    if (env != nullptr && *env != '\0' && std::strcmp(env, "0") != 0)
+      return "M2C_DISABLE_BF16 is set";
+#if M2C_GEMM_PACKED
+    unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
+    if (!__get_cpuid_count(7, 0, &eax, &ebx, &ecx, &edx) || eax < 1 ||  // eax: max subleaf
+        !__get_cpuid_count(7, 1, &eax, &ebx, &ecx, &edx) || (eax & (1u << 5)) == 0)
+      return "this CPU lacks AVX512_BF16";
+    return {};
+#else
+    return "m2c was built without AVX-512";
+#endif
+  }();
+  return reason;
+}
+
+// Whether a product of precision prec runs the bf16 kernel; the first bf16 request that cannot
+// logs one warning line.
+bool run_bf16(Precision prec) {
+  if (prec != Precision::bf16) return false;
+  if (bf16_gemm_available()) return true;
+  static std::atomic<bool> warned{false};
+  if (!warned.exchange(true))
+    log_warn("gemm: Precision::bf16 runs the fp32 kernel instead (", bf16_fallback_reason(), ")");
+  return false;
+}
+
+// Operand x, (rows, cols) with row stride ld, as fp32: its own pointer, or its bf16 values
+// widened (exactly) into tmp, ld then becoming cols.
+const float* fp32_view(GemmIn x, int64_t rows, int64_t cols, int64_t& ld,
+                       std::vector<float>& tmp) {
+  if (x.bf16 == nullptr) return x.f32;
+  tmp.resize(static_cast<size_t>(rows * cols));
+  for (int64_t r = 0; r < rows; ++r) from_bf16(x.bf16 + r * ld, tmp.data() + r * cols, cols);
+  ld = std::max<int64_t>(1, cols);
+  return tmp.data();
+}
+
+void check_in(GemmIn A, GemmIn B, int64_t K) {
+  M2C_CHECK(K == 0 || ((A.f32 != nullptr || A.bf16 != nullptr) &&
+                       (B.f32 != nullptr || B.bf16 != nullptr)),
+            "gemm: null operand");
+}
+
+}  // namespace
+
+bool bf16_gemm_available() { return bf16_fallback_reason().empty(); }
+
+int64_t gemm_inner_chunk(Precision prec) {
+#if M2C_GEMM_PACKED
+  return prec == Precision::bf16 && bf16_gemm_available() ? kKc16 : kKc;
+#else
+  (void)prec;
+  return 0;
+#endif
+}
+
+uint16_t to_bf16(float x) {
+  uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  if ((u & 0x7fffffffu) > 0x7f800000u) return static_cast<uint16_t>((u >> 16) | 0x40u);  // NaN
+  u += 0x7fffu + ((u >> 16) & 1u);  // round to nearest, ties to even (overflow carries to inf)
+  return static_cast<uint16_t>(u >> 16);
+}
+
+float from_bf16(uint16_t h) {
+  const uint32_t u = static_cast<uint32_t>(h) << 16;
+  float x;
+  std::memcpy(&x, &u, sizeof x);
+  return x;
+}
+
+void to_bf16(const float* x, uint16_t* out, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) out[i] = to_bf16(x[i]);
+}
+
+void from_bf16(const uint16_t* h, float* out, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) out[i] = from_bf16(h[i]);
+}
+
+void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+                 int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
+                 Precision prec) {
+  check_args(ta, tb, M, N, K, lda, ldb, ldc);
+  if (M == 0 || N == 0) return;
+  check_in(A, B, K);
+#if M2C_GEMM_PACKED
+  if (run_bf16(prec)) {
+    packed_gemm(false, true, ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    return;
+  }
+#else
+  run_bf16(prec);
+#endif
+  std::vector<float> wa, wb;
+  const float* a = fp32_view(A, ta ? K : M, ta ? M : K, lda, wa);
+  const float* b = fp32_view(B, tb ? N : K, tb ? K : N, ldb, wb);
+  gemm_block(ta, tb, M, N, K, alpha, a, lda, b, ldb, beta, C, ldc);
+}
+
+void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A,
+                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc,
+                 Precision prec) {
+  const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
+  M2C_CHECK(col.x != nullptr && col.T >= 1 && col.K >= 1 && col.d >= 1 && col.p >= 0 &&
+                rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,
+            "gemm_im2col: bad operand (T=", col.T, " K=", col.K, " ldx=", col.ldx, ") for ", rows,
+            " x ", L);
+  check_args(false, trans_b, M, N, Kd, lda, trans_b ? Kd : N, ldc);
+  if (M == 0 || N == 0) return;
+  const GemmIn none(static_cast<const float*>(nullptr));
+  check_in(A, col.x, Kd);
+  const bool bf16 = run_bf16(prec);
+#if M2C_GEMM_PACKED
+  std::vector<float> wa;
+  if (!bf16) A = fp32_view(A, M, Kd, lda, wa);
+  packed_gemm(packed_in_parallel(2.0 * M * N * Kd), bf16, false, trans_b, M, N, Kd, alpha, A, lda,
+              none, 0, beta, C, ldc, &col);
+#else
+  (void)bf16;
+  (void)none;
+  std::vector<float> m(static_cast<size_t>(rows * L));
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t base = r % col.K * col.d - col.p;
+    const float* src = col.x + r / col.K * col.ldx;
+    for (int64_t l = 0; l < L; ++l) {
+      const int64_t t = l % col.T + base;
+      m[r * L + l] = t >= 0 && t < col.T ? src[l + base] : 0.f;
+    }
+  }
+  gemm(false, trans_b, M, N, Kd, alpha, A, lda, m.data(), L, beta, C, ldc);
+#endif
+}
+
+void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A, int64_t lda,
+          GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc, Precision prec) {
+  check_args(ta, tb, M, N, K, lda, ldb, ldc);
+  if (M == 0 || N == 0) return;
+  check_in(A, B, K);
+#if M2C_GEMM_PACKED
+  if (run_bf16(prec)) {
+    packed_gemm(packed_in_parallel(2.0 * M * N * K), true, ta, tb, M, N, K, alpha, A, lda, B, ldb,
+                beta, C, ldc);
+    return;
+  }
+#else
+  run_bf16(prec);
+#endif
+  std::vector<float> wa, wb;
+  const float* a = fp32_view(A, ta ? K : M, ta ? M : K, lda, wa);
+  const float* b = fp32_view(B, tb ? N : K, tb ? K : N, ldb, wb);
+  gemm_f32(ta, tb, M, N, K, alpha, a, lda, b, ldb, beta, C, ldc);
 }
 
 }  // namespace m2c::tensor

@@ -13,15 +13,47 @@
 
 namespace m2c::tensor {
 
+// The arithmetic of a product. fp32: the kernel described above. bf16: every input element is
+// rounded to bfloat16 (round to nearest even) while it is packed and the products are summed in
+// fp32 (AVX512_BF16 `vdpbf16ps`, k taken in pairs); the summation order again depends on K only,
+// so bf16 results are bit-identical for any thread count too. Where the CPU lacks AVX512_BF16
+// (checked once with CPUID) a bf16 request runs the fp32 kernel and one warning line is logged.
+enum class Precision : uint8_t { fp32, bf16 };
+
+// Whether Precision::bf16 runs the bf16 kernel on this CPU (false: it falls back to fp32).
+bool bf16_gemm_available();
+
+// Round to nearest even fp32 -> bf16 (NaN stays NaN) and the exact widening back.
+uint16_t to_bf16(float x);
+float from_bf16(uint16_t h);
+void to_bf16(const float* x, uint16_t* out, int64_t n);
+void from_bf16(const uint16_t* h, float* out, int64_t n);
+
+// The packed kernel's longest inner chunk, in k, for a product of precision prec on this
+// machine: an element's sum is a chain of fp32 partial sums of <= this many products each, one
+// per chunk (for error bounds). 0 for the Eigen build (no fixed chunks).
+int64_t gemm_inner_chunk(Precision prec);
+
+// A GEMM input: fp32 values, or values already stored as bf16 (a weight converted once per
+// step). bf16 storage is exact in fp32, so such an operand gives the same bits as its widened
+// fp32 copy would at either precision.
+struct GemmIn {
+  const float* f32 = nullptr;
+  const uint16_t* bf16 = nullptr;
+  GemmIn(const float* p) : f32(p) {}      // NOLINT: implicit, so float call sites read as before
+  GemmIn(const uint16_t* p) : bf16(p) {}  // NOLINT
+};
+
 // requires: M, N, K >= 0; lda >= (trans_a ? M : K); ldb >= (trans_b ? K : N); ldc >= N.
 // beta == 0 overwrites C (NaNs in C are not propagated); otherwise C is scaled by beta first.
-void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-          int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc);
+void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+          int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
+          Precision prec = Precision::fp32);
 
 // The same product on the calling thread only (for use inside parallel loops over heads/batch).
 void gemm_serial(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
-                 const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
-                 int64_t ldc);
+                 GemmIn A, int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
+                 Precision prec = Precision::fp32);
 
 // The im2col matrix of a stride-1, length-preserving conv1d over activations in (C, N, T)
 // layout, as a GEMM operand that is never stored: col (C K, L), L = whole samples of T frames
@@ -37,7 +69,8 @@ struct Im2colOperand {
 // C (M, N) = alpha A op(col) + beta C, A (M, Kd) row-major. trans_b false: op(col) = col, Kd =
 // C K, N = L (a conv's forward); true: op(col) = col^T, Kd = L, N = C K (its weight gradient).
 // Same bits as gemm() on the materialised col; the AVX-512 kernel packs col straight from x.
-void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, const float* A,
-                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc);
+void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A,
+                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc,
+                 Precision prec = Precision::fp32);
 
 }  // namespace m2c::tensor
