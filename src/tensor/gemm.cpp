@@ -375,15 +375,27 @@ __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict 
 #define M2C_BF16_TARGET __attribute__((target("avx512f,avx512bw,avx512vl,avx512bf16")))
 
 constexpr int64_t kKc16 = 1024;  // max inner chunk of a bf16 product (k values; 512 pairs)
+constexpr int64_t kMc16 = 192;   // rows of a packed bf16 A block (<= kMc)
+constexpr int64_t kNsub16 = 256;  // columns one bf16 A micro-panel sweeps
+
+// Prefetch the cache lines of elements [c, c + n) of a row of T.
+template <class T>
+inline void prefetch_row(const T* p, int64_t c, int64_t n) {
+  const char* b = reinterpret_cast<const char*>(p + c);
+  const char* e = reinterpret_cast<const char*>(p + c + n);
+  for (; b < e; b += 64) _mm_prefetch(b, _MM_HINT_T0);
+}
 
 // One stored row of a bf16-path operand: load(c, m) = 16 values from column c as fp32 (lanes
-// outside m zero).
+// outside m zero); prefetch(c, n): the lines of columns [c, c + n).
 struct RowF32 {
   const float* p;
   M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const { return _mm512_maskz_loadu_ps(m, p + c); }
+  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 struct RowU16 {
   const uint16_t* p;
+  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
   M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
     const __m512i w = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(m, p + c));
     return _mm512_castsi512_ps(_mm512_slli_epi32(w, 16));
@@ -395,6 +407,7 @@ struct RowIm2col {  // one (channel, tap) row of an im2col matrix: x shifted, va
   M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
     return _mm512_maskz_loadu_ps(m & __mmask16(bits_at(bits, c)), p + c);
   }
+  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 
 // A stored matrix (row r at x + r ld) or the im2col matrix, row by row.
@@ -455,7 +468,10 @@ M2C_BF16_TARGET void pack_pairs_n(const Src& s, int64_t j0, int64_t nc, int64_t 
                                                     21, 6, 22, 7, 23, 8,  24, 9,  25, 10, 26,
                                                     11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
   const __m512i idx = _mm512_load_si512(kIdx);
+  constexpr int64_t kAhead = 4;  // pairs: rows read from memory with little reuse, prefetched
   for (int64_t p = 0; p < kcp; ++p) {
+    for (int64_t k = k0 + 2 * (p + kAhead); k < std::min(k0 + ke, k0 + 2 * (p + kAhead + 1)); ++k)
+      s.row(k).prefetch(j0, nc);
     const auto ra = s.row(k0 + 2 * p);
     const bool odd = 2 * p + 1 >= ke;  // no row k0 + 2p + 1
     const auto rb = s.row(odd ? k0 + 2 * p : k0 + 2 * p + 1);
@@ -529,12 +545,15 @@ inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
 constexpr int64_t kBBlock = int64_t{1} << 21;  // max floats of a packed B block (8 MB; 2 buffers)
 constexpr int64_t kNsub = 256;  // columns one A micro-panel sweeps: B (kc, 256) 512 KB, in L2
 constexpr int64_t kBGroup = 4;  // B micro-panels packed per task
+// bf16: max words of a packed B block (32 MB): op(A) is packed again for every block, so the
+// fewer the better; the GPT products' B fit in one.
+constexpr int64_t kBBlock16 = int64_t{1} << 23;
 
-// Columns of one packed B block (all of K, nc): N split into the fewest equal blocks (multiples
-// of kNr) of at most kBBlock floats (at least one micro-panel).
-inline int64_t block_cols(int64_t N, int64_t K) {
+// Columns of one packed B block (all of the depth D, nc): N split into the fewest equal blocks
+// (multiples of kNr) of at most max_words words (at least one micro-panel).
+inline int64_t block_cols(int64_t N, int64_t D, int64_t max_words) {
   const int64_t np = round_up(N, kNr);
-  const int64_t nblk = std::max<int64_t>(1, (np * K + kBBlock - 1) / kBBlock);
+  const int64_t nblk = std::max<int64_t>(1, (np * D + max_words - 1) / max_words);
   return std::max<int64_t>(kNr, round_up((np + nblk - 1) / nblk, kNr));
 }
 
@@ -682,9 +701,18 @@ void pack_b_bf16(const GemmJob& j, int64_t j0, int64_t nc, int64_t p0, int64_t k
 }
 
 // Pack task t of block b: chunk q, panels [g kBGroup, ...) into Bp[b % 2] (chunk q at p0 Np).
+// bf16 with the stored rows along k (op(B) = B or im2col): part g of the chunk's pairs for all
+// the block's columns instead, so each task streams whole row segments.
 void run_pack(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t t) {
-  const int64_t q = t / bi.groups, c = (t % bi.groups) * kBGroup * kNr;
+  const int64_t q = t / bi.groups, g = t % bi.groups, c = g * kBGroup * kNr;
   const int64_t p0 = j.chunk_begin(q), kc = j.chunk_begin(q + 1) - p0;
+  if (j.bf16 && !j.tb) {
+    int64_t lo, hi;
+    share(kc, g, bi.groups, lo, hi);
+    pack_b_bf16(j, bi.jc, bi.nc, p0 + lo, hi - lo, j.Bp[b % 2] + p0 * bi.npan * kNr + lo * kNr,
+                kNr * kc);
+    return;
+  }
   float* dst = j.Bp[b % 2] + p0 * bi.npan * kNr + c * kc;
   const int64_t nc = std::min(kBGroup * kNr, bi.nc - c);
   if (j.bf16)
@@ -717,14 +745,15 @@ void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, fl
   for (int64_t q = 0; q < j.nk; ++q) {
     const int64_t p0 = j.chunk_begin(q), kc = j.chunk_begin(q + 1) - p0;
     const float* Bq = j.Bp[b % 2] + p0 * Np;
-    for (int64_t ic = i0; ic < i1; ic += kMc) {
-      const int64_t mc = std::min(kMc, i1 - ic);
+    constexpr int64_t mc_max = kBf16 ? kMc16 : kMc, nsub = kBf16 ? kNsub16 : kNsub;
+    for (int64_t ic = i0; ic < i1; ic += mc_max) {
+      const int64_t mc = std::min(mc_max, i1 - ic);
       if constexpr (kBf16)
         pack_a_bf16(j, ic, mc, p0, kc, Ap);
       else
         pack_a(j.ta, j.A, j.lda, ic, mc, p0, kc, Ap);
-      for (int64_t js = c0; js < c1; js += kNsub) {
-        const int64_t je = std::min(c1, js + kNsub);
+      for (int64_t js = c0; js < c1; js += nsub) {
+        const int64_t je = std::min(c1, js + nsub);
         for (int64_t ir = 0; ir < mc; ir += kMr) {
           const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
           const float* a = Ap + ir * kc;
@@ -805,7 +834,7 @@ void packed_gemm(bool par, bool bf16, bool ta, bool tb, int64_t M, int64_t N, in
   j.C = C;
   j.ldc = ldc;
   j.nk = n_kchunks(j.D, j.dc);
-  j.ncb = block_cols(N, j.D);
+  j.ncb = block_cols(N, j.D, bf16 ? kBBlock16 : kBBlock);
   j.nblocks = (N + j.ncb - 1) / j.ncb;
   const TaskGrid g = task_grid(M, (std::min(j.ncb, N) + kNr - 1) / kNr, nt);
   std::vector<int64_t> starts;

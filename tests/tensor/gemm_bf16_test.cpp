@@ -366,7 +366,8 @@ TEST(GemmBf16, StoredBf16EqualsFp32OfSameValues) {
 }
 
 // Bit-identical for 1, 2 and 3 threads and gemm_serial (also called inside a parallel loop, one
-// row each): several packed B blocks (> 8 MB of pairs), chunks, guided and column-split tiles.
+// row each): several packed B blocks (a block holds <= 2^23 pair words: the last two have 2 and
+// 3), chunks, guided and column-split tiles.
 TEST(GemmBf16, BitIdenticalAcrossThreadsAndSerial) {
   M2C_REQUIRE_BF16();
   Rng rng(23);
@@ -374,12 +375,13 @@ TEST(GemmBf16, BitIdenticalAcrossThreadsAndSerial) {
   for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{700, 300, 520},
                          {90, 2000, 64},
                          {2784, 96, 301},
-                         {40, 8500, 1100},
+                         {40, 1700, 1100},
                          {200, 1500, 3001},
-                         {29, 2600, 2300}}) {
-    for (int t = 0; t < 4; ++t) {
+                         {20, 8500, 2101},
+                         {6, 17000, 2001}}) {
+    const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);
+    for (int t = 0; t < 4; ++t) {  // the same values read as either layout
       const bool ta = t & 1, tb = t & 2;
-      const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);
       const int64_t lda = ta ? M : K, ldb = tb ? K : N;
       auto ref = C0;
       gemm_serial(ta, tb, M, N, K, 0.5f, A.data(), lda, B.data(), ldb, -1.5f, ref.data(), N,
@@ -392,7 +394,7 @@ TEST(GemmBf16, BitIdenticalAcrossThreadsAndSerial) {
         EXPECT_TRUE(same_bits(ref, got)) << M << "x" << N << "x" << K << " ta=" << ta
                                          << " tb=" << tb << " threads=" << threads;
       }
-      if (ta || M > 100) continue;
+      if (ta || M > 100 || N * K > 4000000) continue;  // each row packs all of B again
       set_num_threads(2);
       auto rows = C0;
       M2C_PARALLEL_FOR
@@ -424,7 +426,7 @@ TEST(GemmBf16, PositionIndependent) {
 
 // gemm_im2col in bf16 == gemm in bf16 on the materialised im2col matrix, bit for bit, both
 // ways, on 1 and 2 threads, and within the bound; taps across sample edges, odd frame counts,
-// several chunks and B blocks.
+// several chunks, and (the last, 192 x 87600) two packed B blocks of the conv forward.
 TEST(GemmBf16, Im2colBothWays) {
   M2C_REQUIRE_BF16();
   struct Case {
@@ -436,7 +438,8 @@ TEST(GemmBf16, Im2colBothWays) {
   Ratios worst;
   for (const Case& c : {Case{7, 5, 30, 3, 1, 1, 13}, Case{200, 4, 30, 3, 9, 9, 20},
                         Case{3, 9, 7, 3, 3, 3, 5}, Case{40, 11, 17, 5, 1, 2, 33},
-                        Case{2, 3, 1, 1, 1, 0, 3}, Case{400, 64, 30, 3, 3, 3, 24}}) {
+                        Case{2, 3, 1, 1, 1, 0, 3}, Case{400, 64, 30, 3, 3, 3, 24},
+                        Case{64, 2920, 30, 3, 1, 1, 5}}) {
     Rng rng(c.C * 131 + c.T);
     const int64_t L = c.N * c.T, ldx = L + 3, rows = c.C * c.K;
     const std::vector<float> x = rnd(c.C * ldx, rng);
