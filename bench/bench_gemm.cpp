@@ -169,8 +169,7 @@ int bench_gemm(const std::vector<std::string>& argv) {
       .flag("tb", "B is given transposed (N, K)")
       .flag("serial", "time gemm_serial (the calling thread only) instead")
       .flag("suite", "time 1024^3 and the GPT shapes (ignores --m --k --n --ta --tb)")
-      .option("dtype", "D", "fp32 or bf16 (Precision::bf16: bf16 inputs, fp32 sums)", false,
-              "fp32")
+      .option("dtype", "D", "fp32 or bf16 (Precision::bf16: bf16 inputs, fp32 sums)", false, "fp32")
       .flag("stored-bf16", "pass A and B already stored as bf16 (converted once, untimed)")
       .flag("compare-openblas", "also time numpy's matmul (OpenBLAS) on the same shape")
       .flag("compare-torch", "also time torch.matmul in the same dtype on the same shape");

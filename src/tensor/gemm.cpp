@@ -1,4 +1,4 @@
-// Single-precision GEMM, the one matrix-multiply kernel of m2c.
+// Single-precision GEMM, the one matrix-multiply kernel of m2c, and its bf16 variant.
 //
 // With AVX-512 (compile time, -march=native on this machine) a packed BLIS-style GEMM: op(A) and
 // op(B) are packed into MR-row / NR-column micro-panels (zero padded, transposes resolved while
@@ -11,6 +11,9 @@
 // further chunk, each chunk an FMA chain in k order. That order does not depend on where the
 // element sits in a tile, on M, N, or on how C is split between threads, so results are
 // bit-identical for any thread count and gemm() == gemm_serial() bit for bit.
+// Precision::bf16 (AVX512_BF16, checked at run time) runs the same scheduler over panels of
+// bf16 pairs with a vdpbf16ps micro-kernel of the same 12x32 shape and chunks of kKc16 values
+// (see "bf16" below); elsewhere it falls back to fp32.
 // Without AVX-512: Eigen maps (EIGEN_DONT_PARALLELIZE), parallelised over a fixed grid of output
 // blocks that depends only on (M, N, K).
 #include "m2c/tensor/gemm.h"
@@ -303,8 +306,9 @@ __attribute__((always_inline)) inline void store_tile(const __m512 (&acc)[kMr][2
     return;
   }
   const __mmask16 m0 = nr >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << nr) - 1);
-  const __mmask16 m1 = nr >= 32 ? __mmask16(0xFFFF)
-                                : nr <= 16 ? __mmask16(0) : __mmask16((1u << (nr - 16)) - 1);
+  const __mmask16 m1 = nr >= 32   ? __mmask16(0xFFFF)
+                       : nr <= 16 ? __mmask16(0)
+                                  : __mmask16((1u << (nr - 16)) - 1);
   for (int r = 0; r < mr; ++r) {
     float* c = C + r * ldc;
     const __mmask16 mk[2] = {m0, m1};
@@ -374,8 +378,8 @@ __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict 
 // reports AVX512_BF16.
 #define M2C_BF16_TARGET __attribute__((target("avx512f,avx512bw,avx512vl,avx512bf16")))
 
-constexpr int64_t kKc16 = 1024;  // max inner chunk of a bf16 product (k values; 512 pairs)
-constexpr int64_t kMc16 = 192;   // rows of a packed bf16 A block (<= kMc)
+constexpr int64_t kKc16 = 1024;   // max inner chunk of a bf16 product (k values; 512 pairs)
+constexpr int64_t kMc16 = 192;    // rows of a packed bf16 A block (<= kMc)
 constexpr int64_t kNsub16 = 256;  // columns one bf16 A micro-panel sweeps
 
 // Prefetch the cache lines of elements [c, c + n) of a row of T.
@@ -390,7 +394,9 @@ inline void prefetch_row(const T* p, int64_t c, int64_t n) {
 // outside m zero); prefetch(c, n): the lines of columns [c, c + n).
 struct RowF32 {
   const float* p;
-  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const { return _mm512_maskz_loadu_ps(m, p + c); }
+  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
+    return _mm512_maskz_loadu_ps(m, p + c);
+  }
   void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 struct RowU16 {
@@ -464,8 +470,8 @@ M2C_BF16_TARGET void pack_pairs_t(const Src& s, int64_t r0, int rows, int64_t k0
 template <class Src>
 M2C_BF16_TARGET void pack_pairs_n(const Src& s, int64_t j0, int64_t nc, int64_t k0, int64_t ke,
                                   int64_t kcp, float* dst, int W, int64_t pstride) {
-  alignas(64) static constexpr uint16_t kIdx[32] = {0, 16, 1, 17, 2,  18, 3,  19, 4,  20, 5,
-                                                    21, 6, 22, 7, 23, 8,  24, 9,  25, 10, 26,
+  alignas(64) static constexpr uint16_t kIdx[32] = {0,  16, 1,  17, 2,  18, 3,  19, 4,  20, 5,
+                                                    21, 6,  22, 7,  23, 8,  24, 9,  25, 10, 26,
                                                     11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
   const __m512i idx = _mm512_load_si512(kIdx);
   constexpr int64_t kAhead = 4;  // pairs: rows read from memory with little reuse, prefetched
@@ -510,11 +516,11 @@ M2C_BF16_TARGET __attribute__((noinline)) void micro_kernel_bf16(
          c90 = _mm512_setzero_ps(), c91 = _mm512_setzero_ps(), ca0 = _mm512_setzero_ps(),
          ca1 = _mm512_setzero_ps(), cb0 = _mm512_setzero_ps(), cb1 = _mm512_setzero_ps();
   const uint32_t* aw = reinterpret_cast<const uint32_t*>(a);
-#define M2C_ROW(r, x0, x1)                                                             \
-  {                                                                                    \
-    const __m512bh av = (__m512bh)_mm512_set1_epi32(int(aw[r]));                      \
-    x0 = _mm512_dpbf16_ps(x0, av, b0);                                                 \
-    x1 = _mm512_dpbf16_ps(x1, av, b1);                                                 \
+#define M2C_ROW(r, x0, x1)                                       \
+  {                                                              \
+    const __m512bh av = (__m512bh)_mm512_set1_epi32(int(aw[r])); \
+    x0 = _mm512_dpbf16_ps(x0, av, b0);                           \
+    x1 = _mm512_dpbf16_ps(x1, av, b1);                           \
   }
   for (int r = 0; r < mr; ++r) {
     _mm_prefetch(reinterpret_cast<const char*>(C + r * ldc), _MM_HINT_T0);
@@ -525,9 +531,11 @@ M2C_BF16_TARGET __attribute__((noinline)) void micro_kernel_bf16(
     const __m512bh b1 = (__m512bh)_mm512_load_si512(b + 16);
     _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr), _MM_HINT_T0);
     _mm_prefetch(reinterpret_cast<const char*>(b + kPfB * kNr + 16), _MM_HINT_T0);
+    // clang-format off
     M2C_ROW(0, c00, c01) M2C_ROW(1, c10, c11) M2C_ROW(2, c20, c21) M2C_ROW(3, c30, c31)
     M2C_ROW(4, c40, c41) M2C_ROW(5, c50, c51) M2C_ROW(6, c60, c61) M2C_ROW(7, c70, c71)
     M2C_ROW(8, c80, c81) M2C_ROW(9, c90, c91) M2C_ROW(10, ca0, ca1) M2C_ROW(11, cb0, cb1)
+    // clang-format on
     aw += kMr;
     b += kNr;
   }
@@ -691,8 +699,9 @@ void pack_b_bf16(const GemmJob& j, int64_t j0, int64_t nc, int64_t p0, int64_t k
     }
     for (int64_t jr = 0; jr < nc; jr += kNr)  // stored rows are columns: 16 at a time transposed
       for (int h = 0; h < 2; ++h)
-        pack_pairs_t(s, j0 + jr + 16 * h, static_cast<int>(std::clamp<int64_t>(nc - jr - 16 * h, 0, 16)),
-                     k0, ke, kcp, Bp + jr / kNr * pstride + 16 * h, kNr, 16);
+        pack_pairs_t(s, j0 + jr + 16 * h,
+                     static_cast<int>(std::clamp<int64_t>(nc - jr - 16 * h, 0, 16)), k0, ke, kcp,
+                     Bp + jr / kNr * pstride + 16 * h, kNr, 16);
   };
   if (j.im)
     pack(SrcIm2col{j.im, j.im_bits});
@@ -982,8 +991,7 @@ bool run_bf16(Precision prec) {
 
 // Operand x, (rows, cols) with row stride ld, as fp32: its own pointer, or its bf16 values
 // widened (exactly) into tmp, ld then becoming cols.
-const float* fp32_view(GemmIn x, int64_t rows, int64_t cols, int64_t& ld,
-                       std::vector<float>& tmp) {
+const float* fp32_view(GemmIn x, int64_t rows, int64_t cols, int64_t& ld, std::vector<float>& tmp) {
   if (x.bf16 == nullptr) return x.f32;
   tmp.resize(static_cast<size_t>(rows * cols));
   for (int64_t r = 0; r < rows; ++r) from_bf16(x.bf16 + r * ld, tmp.data() + r * cols, cols);
@@ -1053,9 +1061,8 @@ void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
   gemm_block(ta, tb, M, N, K, alpha, a, lda, b, ldb, beta, C, ldc);
 }
 
-void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A,
-                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc,
-                 Precision prec) {
+void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A, int64_t lda,
+                 const Im2colOperand& col, float beta, float* C, int64_t ldc, Precision prec) {
   const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
   M2C_CHECK(col.x != nullptr && col.T >= 1 && col.K >= 1 && col.d >= 1 && col.p >= 0 &&
                 rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,

@@ -94,8 +94,7 @@ TEST(Bf16Convert, RoundToNearestEvenEdgeCases) {
       {0x3f808001, 0x3f81},  // just above a tie: up
       {0x3f807fff, 0x3f80},  // just below a tie: down
       {0xbf818000, 0xbf82},  // negative tie: magnitude as for +
-      {0xbf808000, 0xbf80},
-      {0x3f80ffff, 0x3f81},
+      {0xbf808000, 0xbf80}, {0x3f80ffff, 0x3f81},
       {0x3fffffff, 0x4000},  // carries into the exponent
       {0x7f7f7fff, 0x7f7f},  // just below the tie above the largest finite bf16: stays finite
       {0x7f7f8000, 0x7f80},  // that tie (0x7f7f odd): rounds to inf
@@ -120,8 +119,8 @@ TEST(Bf16Convert, RoundToNearestEvenEdgeCases) {
         << "reference rounding " << std::hex << in;
   }
   // NaN stays NaN (quiet, sign and leading payload kept), never becomes inf.
-  for (uint32_t nan : {0x7fc00000u, 0xffc00000u, 0x7f800001u, 0x7fa00000u, 0x7fffffffu,
-                       0xff800001u, 0x7f80ffffu}) {
+  for (uint32_t nan : {0x7fc00000u, 0xffc00000u, 0x7f800001u, 0x7fa00000u, 0x7fffffffu, 0xff800001u,
+                       0x7f80ffffu}) {
     const uint16_t h = to_bf16(from_bits(nan));
     EXPECT_TRUE(std::isnan(from_bf16(h))) << std::hex << nan << " -> " << h;
     EXPECT_EQ(h & 0x8000, (nan >> 16) & 0x8000) << std::hex << nan;
@@ -154,8 +153,7 @@ TEST(Bf16Convert, WideningExactAndRoundTrips) {
   for (size_t i = 0; i < x.size(); ++i) {
     ASSERT_EQ(h[i], to_bf16(x[i])) << i;
     ASSERT_EQ(bits(back[i]), static_cast<uint32_t>(h[i]) << 16) << i;
-    ASSERT_EQ(bits(ref_bf16(x[i])), static_cast<uint32_t>(h[i]) << 16)
-        << std::hex << bits(x[i]);
+    ASSERT_EQ(bits(ref_bf16(x[i])), static_cast<uint32_t>(h[i]) << 16) << std::hex << bits(x[i]);
   }
 }
 
@@ -244,9 +242,9 @@ TEST(GemmBf16, AccurateToTheBoundEveryLayoutAndEdge) {
   // M and N around the 12 x 32 micro-tile (1, 11, 13, 31, 33, ...) and the 192-row A block; K
   // odd, around and across the inner chunks of 1024 (uneven splits), and tiny.
   const std::tuple<int64_t, int64_t, int64_t> shapes[] = {
-      {1, 1, 1},      {1, 33, 2},      {11, 31, 3},    {13, 33, 17},    {31, 13, 64},
-      {33, 11, 511},  {12, 32, 1023},  {13, 31, 1024}, {25, 1, 1025},   {1, 97, 2049},
-      {7, 40, 3001},  {193, 65, 1030}, {40, 130, 2048}, {24, 64, 4097}};
+      {1, 1, 1},     {1, 33, 2},      {11, 31, 3},     {13, 33, 17},  {31, 13, 64},
+      {33, 11, 511}, {12, 32, 1023},  {13, 31, 1024},  {25, 1, 1025}, {1, 97, 2049},
+      {7, 40, 3001}, {193, 65, 1030}, {40, 130, 2048}, {24, 64, 4097}};
   const std::pair<float, float> ab[] = {{1.f, 0.f}, {0.75f, -0.5f}, {-1.25f, 1.f}};
   Ratios worst;
   for (const auto& [M, N, K] : shapes)
@@ -255,15 +253,17 @@ TEST(GemmBf16, AccurateToTheBoundEveryLayoutAndEdge) {
       const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);
       for (const auto& [alpha, beta] : ab) {
         auto got = C0;
-        gemm(ta, tb, M, N, K, alpha, A.data(), ta ? M : K, B.data(), tb ? K : N, beta,
-             got.data(), N, Precision::bf16);
+        gemm(ta, tb, M, N, K, alpha, A.data(), ta ? M : K, B.data(), tb ? K : N, beta, got.data(),
+             N, Precision::bf16);
         const Ratios r = check_bounds(ta, tb, M, N, K, alpha, A, B, beta, C0, got);
         worst.rounded = std::max(worst.rounded, r.rounded);
         worst.unrounded = std::max(worst.unrounded, r.unrounded);
       }
     }
-  std::printf("[ bf16 bound ] largest |C - C_ref| / bound: %.4g vs rounded-input fp64, %.4g vs "
-              "unrounded fp64\n", worst.rounded, worst.unrounded);
+  std::printf(
+      "[ bf16 bound ] largest |C - C_ref| / bound: %.4g vs rounded-input fp64, %.4g vs "
+      "unrounded fp64\n",
+      worst.rounded, worst.unrounded);
   RecordProperty("max_ratio_rounded", std::to_string(worst.rounded));
   RecordProperty("max_ratio_unrounded", std::to_string(worst.unrounded));
 }
@@ -321,8 +321,8 @@ TEST(GemmBf16, NonFiniteInputsPropagate) {
 // every combination, layout and through the im2col packer; at fp32 precision too (widened).
 TEST(GemmBf16, StoredBf16EqualsFp32OfSameValues) {
   Rng rng(22);
-  for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257}, {40, 70, 1031},
-                         {1, 31, 3}}) {
+  for (auto [M, N, K] :
+       {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257}, {40, 70, 1031}, {1, 31, 3}}) {
     for (int t = 0; t < 4; ++t) {
       const bool ta = t & 1, tb = t & 2;
       const auto A = rounded(rnd(M * K, rng)), B = rounded(rnd(K * N, rng));
@@ -330,16 +330,16 @@ TEST(GemmBf16, StoredBf16EqualsFp32OfSameValues) {
       const auto C0 = rnd(M * N, rng);
       for (Precision prec : {Precision::bf16, Precision::fp32}) {
         auto want = C0;
-        gemm(ta, tb, M, N, K, 0.5f, A.data(), ta ? M : K, B.data(), tb ? K : N, 1.f, want.data(),
-             N, prec);
+        gemm(ta, tb, M, N, K, 0.5f, A.data(), ta ? M : K, B.data(), tb ? K : N, 1.f, want.data(), N,
+             prec);
         for (int combo = 1; combo < 4; ++combo) {
           const GemmIn a = combo & 1 ? GemmIn(A16.data()) : GemmIn(A.data());
           const GemmIn b = combo & 2 ? GemmIn(B16.data()) : GemmIn(B.data());
           auto got = C0;
           gemm(ta, tb, M, N, K, 0.5f, a, ta ? M : K, b, tb ? K : N, 1.f, got.data(), N, prec);
-          EXPECT_TRUE(same_bits(want, got)) << M << "x" << N << "x" << K << " ta=" << ta
-                                            << " tb=" << tb << " combo=" << combo
-                                            << " bf16=" << (prec == Precision::bf16);
+          EXPECT_TRUE(same_bits(want, got))
+              << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb << " combo=" << combo
+              << " bf16=" << (prec == Precision::bf16);
           got = C0;
           gemm_serial(ta, tb, M, N, K, 0.5f, a, ta ? M : K, b, tb ? K : N, 1.f, got.data(), N,
                       prec);
@@ -391,8 +391,8 @@ TEST(GemmBf16, BitIdenticalAcrossThreadsAndSerial) {
         auto got = C0;
         gemm(ta, tb, M, N, K, 0.5f, A.data(), lda, B.data(), ldb, -1.5f, got.data(), N,
              Precision::bf16);
-        EXPECT_TRUE(same_bits(ref, got)) << M << "x" << N << "x" << K << " ta=" << ta
-                                         << " tb=" << tb << " threads=" << threads;
+        EXPECT_TRUE(same_bits(ref, got))
+            << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb << " threads=" << threads;
       }
       if (ta || M > 100 || N * K > 4000000) continue;  // each row packs all of B again
       set_num_threads(2);
@@ -413,11 +413,10 @@ TEST(GemmBf16, PositionIndependent) {
   const int64_t M = 77, N = 150, K = 1301;
   const auto A = rnd(M * K, rng), B = rnd(K * N, rng);
   std::vector<float> full(M * N), part(M * N, 0.f);
-  gemm(false, false, M, N, K, 1.f, A.data(), K, B.data(), N, 0.f, full.data(), N,
-       Precision::bf16);
+  gemm(false, false, M, N, K, 1.f, A.data(), K, B.data(), N, 0.f, full.data(), N, Precision::bf16);
   const int64_t r0 = 5, r1 = 40, c0 = 7, c1 = 100;
-  gemm_serial(false, false, r1 - r0, c1 - c0, K, 1.f, A.data() + r0 * K, K, B.data() + c0, N,
-              0.f, part.data() + r0 * N + c0, N, Precision::bf16);
+  gemm_serial(false, false, r1 - r0, c1 - c0, K, 1.f, A.data() + r0 * K, K, B.data() + c0, N, 0.f,
+              part.data() + r0 * N + c0, N, Precision::bf16);
   for (int64_t i = r0; i < r1; ++i)
     EXPECT_EQ(0, std::memcmp(full.data() + i * N + c0, part.data() + i * N + c0,
                              sizeof(float) * (c1 - c0)))
@@ -436,10 +435,10 @@ TEST(GemmBf16, Im2colBothWays) {
   };
   ThreadsGuard guard;
   Ratios worst;
-  for (const Case& c : {Case{7, 5, 30, 3, 1, 1, 13}, Case{200, 4, 30, 3, 9, 9, 20},
-                        Case{3, 9, 7, 3, 3, 3, 5}, Case{40, 11, 17, 5, 1, 2, 33},
-                        Case{2, 3, 1, 1, 1, 0, 3}, Case{400, 64, 30, 3, 3, 3, 24},
-                        Case{64, 2920, 30, 3, 1, 1, 5}}) {
+  for (const Case& c :
+       {Case{7, 5, 30, 3, 1, 1, 13}, Case{200, 4, 30, 3, 9, 9, 20}, Case{3, 9, 7, 3, 3, 3, 5},
+        Case{40, 11, 17, 5, 1, 2, 33}, Case{2, 3, 1, 1, 1, 0, 3}, Case{400, 64, 30, 3, 3, 3, 24},
+        Case{64, 2920, 30, 3, 1, 1, 5}}) {
     Rng rng(c.C * 131 + c.T);
     const int64_t L = c.N * c.T, ldx = L + 3, rows = c.C * c.K;
     const std::vector<float> x = rnd(c.C * ldx, rng);
@@ -485,8 +484,8 @@ TEST(GemmBf16Fallback, EqualsFp32) {
   EXPECT_EQ(gemm_inner_chunk(Precision::bf16), gemm_inner_chunk(Precision::fp32));
   Rng rng(25);
   ThreadsGuard guard;
-  for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257}, {300, 200, 1100},
-                         {1, 7, 3}}) {
+  for (auto [M, N, K] :
+       {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257}, {300, 200, 1100}, {1, 7, 3}}) {
     for (int t = 0; t < 4; ++t) {
       const bool ta = t & 1, tb = t & 2;
       const auto A = rnd(M * K, rng), B = rnd(K * N, rng), C0 = rnd(M * N, rng);

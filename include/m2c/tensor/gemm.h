@@ -16,14 +16,18 @@ namespace m2c::tensor {
 // The arithmetic of a product. fp32: the kernel described above. bf16: every input element is
 // rounded to bfloat16 (round to nearest even) while it is packed and the products are summed in
 // fp32 (AVX512_BF16 `vdpbf16ps`, k taken in pairs); the summation order again depends on K only,
-// so bf16 results are bit-identical for any thread count too. Where the CPU lacks AVX512_BF16
-// (checked once with CPUID) a bf16 request runs the fp32 kernel and one warning line is logged.
+// so bf16 results are bit-identical for any thread count too. Like the instructions, bf16
+// treats inputs below 2^-126 in magnitude as zero and flushes denormal sums to zero. Where the
+// CPU lacks AVX512_BF16 (checked once with CPUID, leaf 7.1 EAX bit 5), without AVX-512 at
+// compile time, or with the environment variable M2C_DISABLE_BF16 set (not "0"), a bf16 request
+// runs the fp32 kernel (bf16-stored operands widened) and one warning line is logged.
 enum class Precision : uint8_t { fp32, bf16 };
 
-// Whether Precision::bf16 runs the bf16 kernel on this CPU (false: it falls back to fp32).
+// Whether Precision::bf16 runs the bf16 kernel here (false: it falls back to fp32).
 bool bf16_gemm_available();
 
-// Round to nearest even fp32 -> bf16 (NaN stays NaN) and the exact widening back.
+// Round to nearest even fp32 -> bf16 (NaN stays NaN, quieted; overflow gives inf; denormals
+// round like any other value) and the exact widening back.
 uint16_t to_bf16(float x);
 float from_bf16(uint16_t h);
 void to_bf16(const float* x, uint16_t* out, int64_t n);
@@ -51,8 +55,8 @@ void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alp
           Precision prec = Precision::fp32);
 
 // The same product on the calling thread only (for use inside parallel loops over heads/batch).
-void gemm_serial(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
-                 GemmIn A, int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
+void gemm_serial(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+                 int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
                  Precision prec = Precision::fp32);
 
 // The im2col matrix of a stride-1, length-preserving conv1d over activations in (C, N, T)
@@ -69,8 +73,8 @@ struct Im2colOperand {
 // C (M, N) = alpha A op(col) + beta C, A (M, Kd) row-major. trans_b false: op(col) = col, Kd =
 // C K, N = L (a conv's forward); true: op(col) = col^T, Kd = L, N = C K (its weight gradient).
 // Same bits as gemm() on the materialised col; the AVX-512 kernel packs col straight from x.
-void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A,
-                 int64_t lda, const Im2colOperand& col, float beta, float* C, int64_t ldc,
+void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A, int64_t lda,
+                 const Im2colOperand& col, float beta, float* C, int64_t ldc,
                  Precision prec = Precision::fp32);
 
 }  // namespace m2c::tensor
