@@ -399,13 +399,13 @@ struct RowF32 {
   }
   void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
-struct RowU16 {
+struct RowU16 {  // bf16 storage, widened exactly
   const uint16_t* p;
-  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
   M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
     const __m512i w = _mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(m, p + c));
     return _mm512_castsi512_ps(_mm512_slli_epi32(w, 16));
   }
+  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 struct RowIm2col {  // one (channel, tap) row of an im2col matrix: x shifted, validity bits
   const float* p;
@@ -416,7 +416,8 @@ struct RowIm2col {  // one (channel, tap) row of an im2col matrix: x shifted, va
   void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 
-// A stored matrix (row r at x + r ld) or the im2col matrix, row by row.
+// The operands, row by row: a stored matrix (row r at x + r ld), or the im2col matrix (row r =
+// channel r / K shifted by tap r % K).
 template <class T, class Row>
 struct SrcMat {
   const T* x;
