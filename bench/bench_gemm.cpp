@@ -159,7 +159,7 @@ void time_shape(const Shape& s, const Options& o) {
 }  // namespace
 
 int bench_gemm(const std::vector<std::string>& argv) {
-  apps::Args args("m2c_bench gemm", "time one sgemm shape");
+  apps::Args args("m2c_bench gemm", "time one GEMM shape (fp32, or bf16 with --dtype bf16)");
   args.option("m", "M", "rows of C", false, "1024")
       .option("k", "K", "inner dimension", false, "1024")
       .option("n", "N", "columns of C", false, "1024")

@@ -56,7 +56,7 @@ int bench_dist(const std::vector<std::string>& args);
 // Benchmarks, one per bench/bench_<name>.cpp.
 static const std::vector<Bench>& benches() {
   static const std::vector<Bench> kBenches = {
-      {"gemm", "sgemm GFLOP/s at --m --k --n --threads", bench_gemm},
+      {"gemm", "GEMM GFLOP/s (fp32 or bf16) at --m --k --n --threads", bench_gemm},
       {"features", "438-d feature extraction ms (--audio FILE --preset P [--runs N])", bench_features},
       {"eval", "evaluate 40 pred vs 1363 GT sequences of 20 s: cold and warm cache s", bench_eval},
       {"train-step", "training step ms + peak RSS (--model gpt|pose_vqvae|m2c --size S [--compare-torch])",
