@@ -25,6 +25,7 @@ struct AttnGeom {
   uint64_t key;
   bool mask_batched;
   uint64_t counter0 = 0;  // dropout counter of element 0 (a data-parallel shard's global offset)
+  tensor::Precision prec = tensor::Precision::fp32;  // of the four products (ops::precision())
 };
 
 inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p) : 0.f; }
@@ -49,7 +50,7 @@ void attention_forward(const float* q, const float* k, const float* v, const flo
     const float* kb = k + b * g.Tk * g.C + h * g.D;
     const float* vb = v + b * g.Tk * g.C + h * g.D;
     float* S = P + bh * TT;
-    gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, qb, g.C, kb, g.C, 0.f, S, g.Tk);
+    gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, qb, g.C, kb, g.C, 0.f, S, g.Tk, g.prec);
     const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
     for (int64_t i = 0; i < g.Tq; ++i) {
       float* row = S + i * g.Tk;
@@ -76,7 +77,7 @@ void attention_forward(const float* q, const float* k, const float* v, const flo
       W = Pd;
     }
     gemm_serial(false, false, g.Tq, g.D, g.Tk, 1.f, W, g.Tk, vb, g.C, 0.f,
-                y + b * g.Tq * g.C + h * g.D, g.C);
+                y + b * g.Tq * g.C + h * g.D, g.C, g.prec);
   }
 }
 
@@ -100,10 +101,10 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
       W = Pd;
     }
     if (dv)
-      gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, 1.f, dv + ko, g.C);
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, 1.f, dv + ko, g.C, g.prec);
     if (!dq && !dk) continue;
     // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
-    gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk);
+    gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk, g.prec);
     if (g.p > 0.f) {
       apply_counter_dropout(dS, TT, g.p, sc, g.key, g.counter0 + static_cast<uint64_t>(bh * TT), dS,
                             false);
@@ -116,9 +117,9 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
       for (int64_t j = 0; j < g.Tk; ++j) r[j] = pr[j] * (r[j] - s);
     }
     if (dq)
-      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k + ko, g.C, 1.f, dq + qo, g.C);
+      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k + ko, g.C, 1.f, dq + qo, g.C, g.prec);
     if (dk)
-      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q + qo, g.C, 1.f, dk + ko, g.C);
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q + qo, g.C, 1.f, dk + ko, g.C, g.prec);
   }
 }
 
@@ -142,6 +143,7 @@ Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, Atte
              0.f,      p.dropout_p, p.dropout_key, false};
   g.scale = 1.f / std::sqrt(static_cast<float>(g.D));
   g.counter0 = p.dropout_counter0;
+  g.prec = precision();
   if (mask.defined()) {
     const Shape m2{g.Tq, g.Tk}, m3{g.B, g.Tq, g.Tk};
     M2C_CHECK(mask.shape() == m2 || mask.shape() == m3, "attention: mask ", mask.shape().str(),

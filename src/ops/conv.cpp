@@ -205,12 +205,12 @@ ColSource col_source(const float* src, int64_t Cs, int64_t Ts, int64_t Tc, const
 }
 
 // C (M, N) = A (M, Kd) @ op(b) + beta C; op(b) = b (trans false) or b^T.
-void gemm_col(bool trans, int64_t M, int64_t N, int64_t Kd, const float* A, int64_t lda,
-              const ColSource& b, float beta, float* C, int64_t ldc) {
+void gemm_col(bool trans, int64_t M, int64_t N, int64_t Kd, tensor::GemmIn A, int64_t lda,
+              const ColSource& b, float beta, float* C, int64_t ldc, tensor::Precision prec) {
   if (b.implicit)
-    tensor::gemm_im2col(trans, M, N, Kd, 1.f, A, lda, b.im, beta, C, ldc);
+    tensor::gemm_im2col(trans, M, N, Kd, 1.f, A, lda, b.im, beta, C, ldc, prec);
   else
-    gemm(false, trans, M, N, Kd, 1.f, A, lda, b.p, b.ld, beta, C, ldc);
+    gemm(false, trans, M, N, Kd, 1.f, A, lda, b.p, b.ld, beta, C, ldc, prec);
 }
 
 // ---- the three GEMM passes shared by conv1d and conv_transpose1d ----
@@ -220,8 +220,8 @@ void gemm_col(bool trans, int64_t M, int64_t N, int64_t Kd, const float* A, int6
 // (columns n0 Tc ... of rows g.N Tc apart).
 
 // out[n] (R, Tc) = [out[n] +] W (R, CK) @ im2col(src[n] (Cs, Ts)) (CK, Tc), CK = Cs K.
-void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, const float* w, int64_t R,
-                    int64_t Tc, const Geom& g, bool accumulate, float* out) {
+void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, tensor::GemmIn w, int64_t R,
+                    int64_t Tc, const Geom& g, bool accumulate, float* out, tensor::Precision prec) {
   const int64_t CK = Cs * g.K;
   const int64_t G = batch_group(g.N, Tc, CK + R), L = G * Tc;
   const Lay lo = lay(g, R, Tc);
@@ -231,17 +231,19 @@ void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, const float* w, in
     const int64_t gn = std::min(G, g.N - n0);
     const ColSource b = col_source(src, Cs, Ts, Tc, g, n0, gn, col, L);
     if (in_place) {
-      gemm_col(false, R, gn * Tc, CK, w, CK, b, accumulate ? 1.f : 0.f, out + n0 * lo.sample, lo.row);
+      gemm_col(false, R, gn * Tc, CK, w, CK, b, accumulate ? 1.f : 0.f, out + n0 * lo.sample, lo.row,
+               prec);
     } else {
-      gemm_col(false, R, gn * Tc, CK, w, CK, b, 0.f, outG.data(), L);
+      gemm_col(false, R, gn * Tc, CK, w, CK, b, 0.f, outG.data(), L, prec);
       scatter_samples(outG.data(), L, n0, gn, R, Tc, accumulate, out);
     }
   }
 }
 
 // out[n] (Cd, Td) = [out[n] +] col2im(W^T (CK, R) @ src[n] (R, Tc)), CK = Cd K.
-void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, const float* w, int64_t Cd,
-                        int64_t Td, const Geom& g, bool accumulate, float* out) {
+void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, tensor::GemmIn w, int64_t Cd,
+                        int64_t Td, const Geom& g, bool accumulate, float* out,
+                        tensor::Precision prec) {
   const int64_t CK = Cd * g.K;
   const int64_t G = batch_group(g.N, Tc, CK + R), L = G * Tc;
   const Lay ls = lay(g, R, Tc), lo = lay(g, Cd, Td);
@@ -259,17 +261,17 @@ void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, const float* w,
     }
     if (direct) {
       gemm(true, false, CK, gn * Tc, R, 1.f, w, CK, sp, lds, accumulate ? 1.f : 0.f,
-           out + n0 * lo.sample, lo.row);
+           out + n0 * lo.sample, lo.row, prec);
       continue;
     }
-    gemm(true, false, CK, gn * Tc, R, 1.f, w, CK, sp, lds, 0.f, col.data(), L);
+    gemm(true, false, CK, gn * Tc, R, 1.f, w, CK, sp, lds, 0.f, col.data(), L, prec);
     col2im_add(col.data(), L, Cd, Td, g, gn, Tc, accumulate, out + n0 * lo.sample, lo);
   }
 }
 
 // dw (R, CK) += sum_n a[n] (R, Tc) @ im2col(src[n] (Cs, Ts))^T, CK = Cs K.
 void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_t Cs, int64_t Ts,
-                 const Geom& g, float* dw) {
+                 const Geom& g, float* dw, tensor::Precision prec) {
   const int64_t CK = Cs * g.K;
   const int64_t G = group_size(g.N, Tc), L = G * Tc;
   const Lay la = lay(g, R, Tc);
@@ -285,55 +287,58 @@ void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_
       A = aG.data();
       lda = L;
     }
-    gemm_col(true, R, CK, gn * Tc, A, lda, b, 1.f, dw, CK);
+    gemm_col(true, R, CK, gn * Tc, A, lda, b, 1.f, dw, CK, prec);
   }
 }
 
 // ---- conv1d: x (N, Cin, T), w (Cout, Cin, K) -> y (N, Cout, To) ----
-void conv1d_forward(const float* x, const float* w, const Geom& g, float* y) {
-  w_times_im2col(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y);
+void conv1d_forward(const float* x, tensor::GemmIn w, const Geom& g, float* y, tensor::Precision prec) {
+  w_times_im2col(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
 // dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
-void conv1d_backward(const float* dy, const float* x, const float* w, const Geom& g, float* dx,
-                     float* dw) {
-  if (dx) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx);
-  if (dw) weight_grad(dy, g.Cout, g.To, x, g.Cin, g.T, g, dw);
+void conv1d_backward(const float* dy, const float* x, tensor::GemmIn w, const Geom& g, float* dx,
+                     float* dw, tensor::Precision prec) {
+  if (dx) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
+  if (dw) weight_grad(dy, g.Cout, g.To, x, g.Cin, g.T, g, dw, prec);
 }
 
 // ---- conv_transpose1d: x (N, Cin, T), w (Cin, Cout, K) -> y (N, Cout, To) ----
-void conv_transpose1d_forward(const float* x, const float* w, const Geom& g, float* y) {
-  col2im_of_wt_times(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y);
+void conv_transpose1d_forward(const float* x, tensor::GemmIn w, const Geom& g, float* y,
+                              tensor::Precision prec) {
+  col2im_of_wt_times(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
 // dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
-void conv_transpose1d_backward(const float* dy, const float* x, const float* w, const Geom& g,
-                               float* dx, float* dw) {
-  if (dx) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx);
-  if (dw) weight_grad(x, g.Cin, g.T, dy, g.Cout, g.To, g, dw);
+void conv_transpose1d_backward(const float* dy, const float* x, tensor::GemmIn w, const Geom& g,
+                               float* dx, float* dw, tensor::Precision prec) {
+  if (dx) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
+  if (dw) weight_grad(x, g.Cin, g.T, dy, g.Cout, g.To, g, dw, prec);
 }
 
 Var conv_common(const Var& x, const Var& w, const Var& b, const Geom& g, bool transposed,
                 const char* name) {
   const Tensor tx = x.data(), tw = w.data();
+  const tensor::Precision prec = precision();
+  const WeightOperand wop = weight_operand(tw, prec);
   Tensor y = Tensor::empty(g.cnt ? Shape{g.Cout, g.N, g.To} : Shape{g.N, g.Cout, g.To});
   if (transposed)
-    conv_transpose1d_forward(tx.data(), tw.data(), g, y.data());
+    conv_transpose1d_forward(tx.data(), wop.in(), g, y.data(), prec);
   else
-    conv1d_forward(tx.data(), tw.data(), g, y.data());
+    conv1d_forward(tx.data(), wop.in(), g, y.data(), prec);
   if (b.defined()) add_bias(b.data().data(), g, g.Cout, g.To, lay(g, g.Cout, g.To), y.data());
   std::vector<Var> inputs{x, w};
   if (b.defined()) inputs.push_back(b);
   return autograd::make_result(y, name, std::move(inputs),
-                               [tx, tw, g, transposed](const Tensor& gy, std::span<const Var> in) {
+                               [tx, tw, wop, g, transposed, prec](const Tensor& gy, std::span<const Var> in) {
                                  float* dx = in[0].requires_grad() ? gptr(in[0]) : nullptr;
                                  float* dw = in[1].requires_grad() ? gptr(in[1]) : nullptr;
                                  if (dx || dw) {
                                    if (transposed)
-                                     conv_transpose1d_backward(gy.data(), tx.data(), tw.data(), g,
-                                                               dx, dw);
+                                     conv_transpose1d_backward(gy.data(), tx.data(), wop.in(), g,
+                                                               dx, dw, prec);
                                    else
-                                     conv1d_backward(gy.data(), tx.data(), tw.data(), g, dx, dw);
+                                     conv1d_backward(gy.data(), tx.data(), wop.in(), g, dx, dw, prec);
                                  }
                                  if (in.size() > 2 && in[2].requires_grad())
                                    bias_grad(gy.data(), g, g.Cout, g.To, lay(g, g.Cout, g.To),

@@ -3,11 +3,13 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "m2c/autograd/var.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
+#include "m2c/tensor/gemm.h"
 #include "m2c/tensor/tensor.h"
 
 #ifdef M2C_HAVE_OPENMP
@@ -32,6 +34,16 @@ inline int thread_index() {
   return 0;
 #endif
 }
+
+// The weight operand of a product at precision p: w's floats, or (bf16, with an
+// ops::Bf16WeightCache alive on this thread and the bf16 kernel available) its bf16 copy, held
+// here so a backward that outlives the cache still has it.
+struct WeightOperand {
+  const float* f32 = nullptr;
+  std::shared_ptr<const std::vector<uint16_t>> h;
+  tensor::GemmIn in() const { return h ? tensor::GemmIn(h->data()) : tensor::GemmIn(f32); }
+};
+WeightOperand weight_operand(const Tensor& w, tensor::Precision p);
 
 // Grad pointer of v, zero-filled on first touch.
 inline float* gptr(const Var& v) { return autograd::grad_ref(v).data(); }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "m2c/autograd/var.h"
+#include "m2c/tensor/gemm.h"
 
 namespace m2c::ops {
 
@@ -54,6 +55,48 @@ inline Var operator*(const Var& a, float s) { return mul_scalar(a, s); }
 inline Var operator*(float s, const Var& a) { return mul_scalar(a, s); }
 inline Var operator/(const Var& a, float s) { return mul_scalar(a, 1.f / s); }
 inline Var operator/(float s, const Var& a) { return rdiv_scalar(s, a); }
+
+// ---- compute precision (precision.cpp) ----
+// The precision of the products inside matmul, linear, conv1d, conv_transpose1d and attention
+// (QK^T, AV): read on this thread when the op runs forward and kept for its backward, so a graph
+// built under bf16 runs its input- and weight-gradient GEMMs in bf16 too (fp32 accumulation).
+// Everything else (LayerNorm, softmax, GELU, dropout, losses, reductions, the VQ distances and
+// argmin, the optimizer) is fp32 whatever the setting. Default fp32, bit for bit as without it.
+tensor::Precision precision();
+
+// Sets precision() on this thread for its lifetime (nestable). bf16 where the CPU cannot run
+// the bf16 kernel runs fp32 (tensor::gemm logs that once).
+class PrecisionScope {
+ public:
+  explicit PrecisionScope(tensor::Precision p);
+  ~PrecisionScope();
+  PrecisionScope(const PrecisionScope&) = delete;
+  PrecisionScope& operator=(const PrecisionScope&) = delete;
+
+ private:
+  tensor::Precision prev_;
+};
+
+// While one is alive on this thread, bf16 products take the weight operand of linear, conv1d
+// and conv_transpose1d (w) from a bf16 copy made on its first use and reused after: one
+// conversion per weight per training step (the trainer opens one per step, around forward and
+// backward) or per generation. The weights must not change while it is alive. Holds each
+// source tensor, so a freed buffer is never mistaken for a cached one. Not nestable.
+class Bf16WeightCache {
+ public:
+  Bf16WeightCache();
+  ~Bf16WeightCache();
+  Bf16WeightCache(const Bf16WeightCache&) = delete;
+  Bf16WeightCache& operator=(const Bf16WeightCache&) = delete;
+  int64_t conversions() const { return conversions_; }  // weights converted so far
+  int64_t bytes() const { return bytes_; }              // bf16 bytes held
+
+ private:
+  friend struct Bf16WeightAccess;
+  struct Impl;
+  Impl* impl_;
+  int64_t conversions_ = 0, bytes_ = 0;
+};
 
 // ---- matmul (matmul.cpp) ----
 // a (M,K) @ b (K,N) -> (M,N). Batched: a (B...,M,K) @ b (B...,K,N) -> (B...,M,N) with equal
