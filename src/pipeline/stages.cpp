@@ -26,9 +26,19 @@ std::vector<std::string> run_outputs(const std::string& run_dir) {
 }
 }  // namespace
 
+namespace {
+// The key of a resolved run config: its JSON, without train.precision when that is the default
+// fp32 (so runs made before the key existed keep theirs).
+std::string config_key(io::Json resolved, const std::string& upstream_key) {
+  if (resolved.contains("train") && resolved["train"].value("precision", "fp32") == "fp32")
+    resolved["train"].erase("precision");
+  return digest(resolved.dump() + "|" + upstream_key);
+}
+}  // namespace
+
 std::string train_stage_key(const TrainStage& s, const std::string& upstream_key) {
   const train::RunConfig cfg = train::load_run_config(resolve_config_path(s.config), s.overrides);
-  return digest(train::run_config_to_json(cfg).dump() + "|" + upstream_key);
+  return config_key(train::run_config_to_json(cfg), upstream_key);
 }
 
 std::string find_finished_run(const std::string& runs_dir, const std::string& key) {
@@ -46,7 +56,7 @@ std::string find_finished_run(const std::string& runs_dir, const std::string& ke
 StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   const train::RunConfig cfg = train::load_run_config(resolve_config_path(s.config), s.overrides);
   const io::Json resolved = train::run_config_to_json(cfg);
-  StageRun r{digest(resolved.dump() + "|" + upstream_key), s.run_dir, false};
+  StageRun r{config_key(resolved, upstream_key), s.run_dir, false};
   const std::string& key = r.key;
   const std::string marker = s.run_dir + "/stage.json", started = s.run_dir + "/stage_started.json";
   const std::vector<std::string> outs = run_outputs(s.run_dir);

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "m2c/base/log.h"
@@ -41,7 +42,7 @@ double now_s() {
 bool resumable_difference(const std::string& key) {
   static const char* kFree[] = {"epochs",    "max_steps",  "log_every",  "checkpoint_every",
                                 "keep_every", "val_every", "val_batches", "threads",
-                                "max_memory_gb"};
+                                "max_memory_gb", "precision"};
   for (const char* k : kFree)
     if (key == k) return true;
   return false;
@@ -183,6 +184,12 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   const int ranks = comm.size(), me = comm.rank();
   const bool dp = ranks > 1, root = comm.is_root();
   if (cfg.threads > 0) set_num_threads(cfg.threads);
+  M2C_CHECK(cfg.precision == "fp32" || cfg.precision == "bf16", "train.precision '", cfg.precision,
+            "': allowed fp32, bf16");
+  const bool bf16 = cfg.precision == "bf16";
+  const ops::PrecisionScope precision_scope(bf16 ? tensor::Precision::bf16 : tensor::Precision::fp32);
+  if (bf16 && root && !tensor::bf16_gemm_available())
+    log_warn("train.precision bf16: this CPU has no AVX512_BF16; the products run in fp32");
   if (root) {
     io::make_dirs(run_dir);
     remove_killed_temps(run_dir);
@@ -360,6 +367,8 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       opt.zero_grad();
       StepInfo info{step, total_steps, epoch};
       info.shard = sv.shard;
+      std::optional<ops::Bf16WeightCache> wcache;  // bf16 weights converted once per step
+      if (bf16) wcache.emplace();
       StepOutput out = task.train_step(sv.idx, info, model_rng);
       double loss = out.loss.item();
       if (!dp) {
@@ -403,6 +412,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
         res.comm_seconds += now_s() - t0;
         ++res.comm_steps;
       }
+      wcache.reset();
       const double gn = cfg.grad_clip > 0 ? optim::clip_grad_norm(opt.params(), cfg.grad_clip)
                                           : optim::grad_norm(opt.params());
       if (!std::isfinite(gn)) {  // non-finite gradient guard (before the step touches any weight)
@@ -456,6 +466,8 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
       std::map<std::string, double> acc;
       std::vector<std::string> keys;
       int64_t items = 0;
+      std::optional<ops::Bf16WeightCache> wcache;  // the weights do not change during validation
+      if (bf16) wcache.emplace();
       for (int64_t b = 0; b < nvb; ++b) {
         const int64_t lo = b * cfg.batch_size, hi = std::min<int64_t>(nv, lo + cfg.batch_size);
         const ShardView sv = shard_of(vorder, lo, hi);

@@ -78,6 +78,7 @@ struct LoopConfig {
   int val_batches = 0;                  // batches per validation pass; 0: the whole split
   int threads = 0;                      // 0: OMP default
   double max_memory_gb = 0.0;           // resource check limit; 0: 90% of physical memory
+  std::string precision = "fp32";       // of the products (ops::precision()); fp32 or bf16
   std::string init_from;                // run dir or checkpoint to load weights from (non-strict)
   template <class V>
   void fields(V& v) {
@@ -99,6 +100,9 @@ struct LoopConfig {
     v(val_batches, "val_batches", "[0,inf)", "batches per validation pass (0: the whole split)");
     v(threads, "threads", "[0,inf)", "OpenMP threads (0: default)");
     v(max_memory_gb, "max_memory_gb", "[0,inf)", "refuse runs estimated above this (0: 90% of RAM)");
+    v(precision, "precision", "{fp32,bf16}",
+      "matmul / linear / conv / attention products: fp32, or bf16 inputs with fp32 accumulation "
+      "(weights, gradients, optimizer state and every other op stay fp32)");
     v(init_from, "init_from", "", "run dir or checkpoint whose weights initialise the model (non-strict)");
   }
 };
