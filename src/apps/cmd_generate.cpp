@@ -7,6 +7,7 @@
 #include "m2c/apps/args.h"
 #include "m2c/apps/export_cli.h"
 #include "m2c/generate/generate.h"
+#include "m2c/base/log.h"
 #include "m2c/io/npy.h"
 
 namespace m2c::apps {
@@ -27,7 +28,9 @@ int cmd_generate(const std::vector<std::string>& argv) {
       .option("step-logits", "OUT.npy",
               "also write each sampling step's last-position logits (T7, vocab_up + vocab_down) "
               "float32 [up | down]")
-      .option("export", "FILE", "also export the dance: .bvh, .pkl or .npz (as m2c export does)");
+      .option("export", "FILE", "also export the dance: .bvh, .pkl or .npz (as m2c export does)")
+      .option("precision", "P", "fp32, or bf16: the networks' products take bf16 inputs (fp32 sums)",
+              false, "fp32");
   declare_export_options(args, "export-");
   if (!args.parse(argv)) {
     std::fputs(args.usage().c_str(), stdout);
@@ -47,6 +50,11 @@ int cmd_generate(const std::vector<std::string>& argv) {
   o.temperature = static_cast<float>(args.get_double("temperature"));
   o.keep_step_logits = args.has("step-logits");
   M2C_CHECK(o.temperature >= 0, "generate: --temperature must be >= 0");
+  const std::string prec = args.get("precision");
+  M2C_CHECK(prec == "fp32" || prec == "bf16", "generate: --precision '", prec, "': allowed fp32, bf16");
+  o.precision = prec == "bf16" ? tensor::Precision::bf16 : tensor::Precision::fp32;
+  if (prec == "bf16" && !tensor::bf16_gemm_available())
+    log_warn("generate --precision bf16: this CPU has no AVX512_BF16; the products run in fp32");
   generate::Generator gen(args.get("run"));
   if (args.has("seed-codes")) {
     std::istringstream is(args.get("seed-codes"));

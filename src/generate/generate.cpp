@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include "m2c/audio/features.h"
 #include "m2c/autograd/var.h"
@@ -10,6 +11,7 @@
 #include "m2c/io/npy.h"
 #include "m2c/io/safetensors.h"
 #include "m2c/motion/representation.h"
+#include "m2c/ops/ops.h"
 
 namespace m2c::generate {
 
@@ -139,6 +141,9 @@ MusicCondition Generator::condition(const std::vector<float>& music, int64_t T7)
 }
 
 Dance Generator::generate(const std::vector<float>& music, int64_t T7, const GenerateOptions& o) const {
+  const ops::PrecisionScope precision_scope(o.precision);
+  std::optional<ops::Bf16WeightCache> wcache;  // the weights are converted once per generation
+  if (o.precision == tensor::Precision::bf16) wcache.emplace();
   const auto& g = cfg_.model.smgpt;
   const int64_t F = n_feat_;
   const MusicCondition mc = condition(music, T7);

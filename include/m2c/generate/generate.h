@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "m2c/models/registry.h"
+#include "m2c/tensor/gemm.h"
 #include "m2c/train/run.h"
 
 namespace m2c::generate {
@@ -36,6 +37,9 @@ struct GenerateOptions {
   std::string seed_mode = "fixed";    // fixed | random | given
   int64_t seed_up = 423, seed_down = 12;  // fixed (Bailando's demo) or given codes
   bool keep_step_logits = false;      // fill Dance::step_logits
+  // Products of every network of the generation (the M2C encoder, the GPT, the pose decoder):
+  // fp32, or bf16 inputs with fp32 accumulation (ops::precision()); weights converted once.
+  tensor::Precision precision = tensor::Precision::fp32;
 };
 
 // What the GPT's music stream sees for a song: cond = padded[1:], (T7, n_feat) normalised
