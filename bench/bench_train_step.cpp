@@ -5,10 +5,12 @@
 // peak RSS and the ratios (torch / ours: > 1 means m2c is faster / smaller). --rounds R repeats
 // (m2c, PyTorch passive, PyTorch active) R times, interleaved, so a drift of the machine's speed
 // hits both sides alike; the speed ratio reported is the median of the per-round ratios, and
-// every round's numbers are listed.
+// every round's numbers are listed. --precision bf16 times train.precision bf16 (bf16 products,
+// weights converted once per step) against PyTorch under --autocast bf16.
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -20,6 +22,7 @@
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
 #include "m2c/models/registry.h"
+#include "m2c/ops/ops.h"
 #include "m2c/optim/optim.h"
 
 namespace m2c::bench {
@@ -86,7 +89,7 @@ Setup make_setup(const std::string& model, const std::string& size) {
 std::string torch_script_dir() { return std::string(M2C_SOURCE_DIR) + "/../shared/bench/"; }
 
 nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_override,
-                          const char* wait_policy) {
+                          const char* wait_policy, bool bf16) {
   const std::string dir = torch_script_dir();
   std::ostringstream cmd;
   cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=" << threads
@@ -99,6 +102,7 @@ nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_overr
   cmd << " /usr/bin/python3 " << dir << s.torch_script << " " << s.torch_args << " --threads " << threads
       << " --steps " << steps;
   if (batch_override > 0 && s.torch_script == "torch_gpt_step.py") cmd << " --batch " << batch_override;
+  if (bf16) cmd << " --autocast bf16";
   cmd << " 2>/dev/null";
   FILE* p = popen(cmd.str().c_str(), "r");
   if (!p) return nullptr;
@@ -127,6 +131,9 @@ int bench_train_step(const std::vector<std::string>& argv) {
       .option("warmup", "W", "untimed warm-up steps", false, "2")
       .option("seed", "N", "init and data seed", false, "0")
       .option("rounds", "R", "interleaved rounds of m2c and PyTorch (with --compare-torch)", false, "1")
+      .option("precision", "fp32|bf16",
+              "products in fp32, or bf16 with fp32 sums (train.precision); PyTorch then runs under "
+              "bf16 autocast", false, "fp32")
       .flag("compare-torch", "also run the PyTorch script (tuned environment) and print the ratios");
   if (!a.parse(argv)) {
     std::printf("%s", a.usage().c_str());
@@ -141,6 +148,12 @@ int bench_train_step(const std::vector<std::string>& argv) {
   M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0 && rounds >= 1,
             "train-step: bad --threads/--steps/--warmup/--rounds");
   set_num_threads(threads);
+  const std::string precision = a.get("precision");
+  M2C_CHECK(precision == "fp32" || precision == "bf16", "train-step: --precision must be fp32 or bf16");
+  const bool bf16 = precision == "bf16";
+  M2C_CHECK(!bf16 || tensor::bf16_gemm_available(),
+            "train-step: --precision bf16 needs AVX512_BF16, which this CPU lacks");
+  const ops::PrecisionScope precision_scope(bf16 ? tensor::Precision::bf16 : tensor::Precision::fp32);
 
   Rng rng(static_cast<uint64_t>(a.get_int("seed")));
   models::Model m = models::create_model(s.cfg, rng);
@@ -167,12 +180,15 @@ int bench_train_step(const std::vector<std::string>& argv) {
     x = Tensor::randn(Shape{B, T, model == "m2c" ? 438 : 72}, rng);
   }
   auto one_step = [&]() {
+    std::optional<ops::Bf16WeightCache> wcache;  // as the trainer: weights converted once per step
+    if (bf16) wcache.emplace();
     opt.zero_grad();
     models::Losses l;
     if (model == "gpt") l = m.smgpt->forward(gb, rng).losses;
     else if (model == "m2c") l = m.m2c->forward(x).losses;
     else l = m.pose_vqvae->forward(models::PoseBatch{x}, rng).losses;
     l.total.backward();
+    wcache.reset();
     opt.step();
   };
   for (int i = 0; i < warmup; ++i) one_step();
@@ -191,6 +207,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
   r["size"] = size;
   r["batch"] = B;
   r["threads"] = threads;
+  r["precision"] = precision;
   r["params"] = nn::param_count(ps);
   r["steps"] = steps;
   r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default";
@@ -212,7 +229,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
     rr["ms"] = ms.back();
     nlohmann::json best;
     for (const char* w : {"PASSIVE", "ACTIVE"}) {
-      const nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), w);
+      const nlohmann::json t = run_torch(s, threads, steps, a.get_int("batch"), w, bf16);
       if (t.is_null() || !t.contains("ms_median")) continue;
       rr[std::string("torch_ms_") + (w[0] == 'P' ? "passive" : "active")] = t["ms_median"];
       if (best.is_null() || t["ms_median"].get<double>() < best["ms_median"].get<double>()) best = t;
