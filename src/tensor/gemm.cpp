@@ -475,22 +475,36 @@ M2C_BF16_TARGET void pack_pairs_n(const Src& s, int64_t j0, int64_t nc, int64_t 
                                                     21, 6,  22, 7,  23, 8,  24, 9,  25, 10, 26,
                                                     11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
   const __m512i idx = _mm512_load_si512(kIdx);
-  constexpr int64_t kAhead = 4;  // pairs: rows read from memory with little reuse, prefetched
-  for (int64_t p = 0; p < kcp; ++p) {
-    for (int64_t k = k0 + 2 * (p + kAhead); k < std::min(k0 + ke, k0 + 2 * (p + kAhead + 1)); ++k)
-      s.row(k).prefetch(j0, nc);
-    const auto ra = s.row(k0 + 2 * p);
-    const bool odd = 2 * p + 1 >= ke;  // no row k0 + 2p + 1
-    const auto rb = s.row(odd ? k0 + 2 * p : k0 + 2 * p + 1);
+  // Blocks of kPb pairs, one panel at a time: 2 kPb row streams read and one panel written
+  // sequentially (per pair over all panels, the writes would touch a page per panel); the
+  // rows' next segments prefetched kPfPan panels ahead.
+  constexpr int kPb = 4, kPfPan = 4;
+  using Row = decltype(s.row(0));
+  for (int64_t pb = 0; pb < kcp; pb += kPb) {
+    const int np = static_cast<int>(std::min<int64_t>(kPb, kcp - pb));
+    Row ra[kPb], rb[kPb];
+    bool odd[kPb];
+    for (int q = 0; q < np; ++q) {
+      const int64_t k = k0 + 2 * (pb + q);
+      odd[q] = 2 * (pb + q) + 1 >= ke;  // no row k + 1
+      ra[q] = s.row(k);
+      rb[q] = s.row(odd[q] ? k : k + 1);
+    }
     for (int64_t jr = 0; jr < nc; jr += W) {
-      float* d = dst + jr / W * pstride + p * W;
-      for (int h = 0; h < W; h += 16) {
-        const __mmask16 m = lane_mask(clamp_lanes(nc - jr - h));
-        const __m512 lo = ra.load(j0 + jr + h, m);
-        const __m512 hi = odd ? _mm512_setzero_ps() : rb.load(j0 + jr + h, m);
-        const __m512i v = _mm512_permutexvar_epi16(idx, _mm512_castps_si512(to_pairs(lo, hi)));
-        _mm512_mask_storeu_epi32(d + h, lane_mask(W - h), v);
-      }
+      if (kPfPan > 0 && jr + kPfPan * W < nc)
+        for (int q = 0; q < np; ++q) {
+          ra[q].prefetch(j0 + jr + kPfPan * W, W);
+          if (!odd[q]) rb[q].prefetch(j0 + jr + kPfPan * W, W);
+        }
+      float* d = dst + jr / W * pstride + pb * W;
+      for (int q = 0; q < np; ++q)
+        for (int h = 0; h < W; h += 16) {
+          const __mmask16 m = lane_mask(clamp_lanes(nc - jr - h));
+          const __m512 lo = ra[q].load(j0 + jr + h, m);
+          const __m512 hi = odd[q] ? _mm512_setzero_ps() : rb[q].load(j0 + jr + h, m);
+          const __m512i v = _mm512_permutexvar_epi16(idx, _mm512_castps_si512(to_pairs(lo, hi)));
+          _mm512_mask_storeu_epi32(d + q * W + h, lane_mask(W - h), v);
+        }
     }
   }
 }
