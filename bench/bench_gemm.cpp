@@ -113,6 +113,10 @@ void time_shape(const Shape& s, const Options& o) {
   if (bf16)
     std::printf(",\"bf16_kernel\":%s,\"stored_bf16\":%d",
                 tensor::bf16_gemm_available() ? "true" : "false", o.stored_bf16 ? 1 : 0);
+  // torch's fp32 matmul runs on the same BLAS as numpy (its bf16 one on oneDNN's own kernels)
+  if (compare || (o.compare_torch && !bf16))
+    if (const std::string w = blas_anchor_warning(); !w.empty())
+      std::printf(",\"anchor_warning\":\"%s\"", w.c_str());
   if (compare) {
     // numpy passes a transposed view to BLAS as a transpose flag, so the variants match.
     char cmd[1024];
@@ -133,8 +137,6 @@ void time_shape(const Shape& s, const Options& o) {
       if (std::fscanf(p, "%lf", &ob_ms) != 1) ob_ms = 0;
       pclose(p);
     }
-    if (const std::string w = blas_anchor_warning(); !w.empty())
-      std::printf(",\"anchor_warning\":\"%s\"", w.c_str());
     if (ob_ms > 0) {
       const double ob = 2.0 * M * N * K / (ob_ms * 1e-3) / 1e9;
       std::printf(",\"openblas_gflops\":%.1f,\"ratio_m2c_over_openblas\":%.3f", ob, gflops / ob);
