@@ -181,10 +181,10 @@ TEST(Bf16Convert, WideningExactAndRoundTrips) {
 // (Higham, Accuracy and Stability, Lemma 3.1 and section 4.2) gives, against the fp64 product
 // of the bf16-ROUNDED inputs,
 //     |C - C_ref| <= gamma(K') (|alpha| sum_k |a_k b_k| + |beta C0|),  gamma(n) = n u / (1 - n u).
-// This catches truncation instead of RNE (measured: truncating inputs gives 6 to 190 x the bound on
-// such shapes), a lost or double-counted pair, a wrong pair order or padding. Against the fp64
-// product of the UNROUNDED inputs each product also carries the two roundings to bf16, |a^ b^ - a
-// b| <= (2 u_b + u_b^2) |a b| with u_b = 2^-8, and |a^ b^| <= (1 + u_b)^2 |a b|, so
+// This catches truncation instead of RNE (measured: truncated inputs give 6 to 190 x the
+// bound on such shapes), a lost or double-counted pair, a wrong pair order or padding. Against
+// the fp64 product of the UNROUNDED inputs each product also carries the two roundings to bf16,
+// |a^ b^ - a b| <= (2 u_b + u_b^2) |a b| with u_b = 2^-8, and |a^ b^| <= (1 + u_b)^2 |a b|, so
 //     |C - C_exact| <= (2 u_b + u_b^2 + gamma(K') (1 + u_b)^2) (|alpha| sum |a b| + |beta C0|).
 double gamma_n(double n) {
   const double nu = n * std::ldexp(1.0, -24);
