@@ -114,9 +114,9 @@ class RandomBatchStep {
 }  // namespace
 
 int64_t aistpp_train_items(const RunConfig& c) {
-  // The README's basis (AIST++ train split, 952 sequences, Bailando's windows), batch 32:
-  // 447 / 8.4 k / 1.26 k / 371 steps per epoch.
-  if (c.type() == "pose_vqvae") return c.model.pose_vqvae.stage == 2 ? 268800 : 14304;
+  // The README's basis (AIST++ train split, 952 sequences, Bailando's windows): 447 steps of 32
+  // (stage 1, stride 40), 8.4 k of 8 (stage 2, stride 8), 1.26 k of 32 (M2C), 371 of 32 (GPT).
+  if (c.type() == "pose_vqvae") return c.model.pose_vqvae.stage == 2 ? 67200 : 14304;
   if (c.type() == "m2c") return 40320;
   return 11872;
 }
