@@ -149,8 +149,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
             "train-step: bad --threads/--steps/--warmup/--rounds");
   set_num_threads(threads);
   const std::string precision = a.get("precision");
-  M2C_CHECK(precision == "fp32" || precision == "bf16", "train-step: --precision must be fp32 or bf16");
-  const bool bf16 = precision == "bf16";
+  const bool bf16 = ops::precision_from_name(precision, "train-step: --precision") == tensor::Precision::bf16;
   M2C_CHECK(!bf16 || tensor::bf16_gemm_available(),
             "train-step: --precision bf16 needs AVX512_BF16, which this CPU lacks");
   const ops::PrecisionScope precision_scope(bf16 ? tensor::Precision::bf16 : tensor::Precision::fp32);

@@ -7,8 +7,8 @@
 #include "m2c/apps/args.h"
 #include "m2c/apps/export_cli.h"
 #include "m2c/generate/generate.h"
-#include "m2c/base/log.h"
 #include "m2c/io/npy.h"
+#include "m2c/ops/ops.h"
 
 namespace m2c::apps {
 
@@ -50,11 +50,8 @@ int cmd_generate(const std::vector<std::string>& argv) {
   o.temperature = static_cast<float>(args.get_double("temperature"));
   o.keep_step_logits = args.has("step-logits");
   M2C_CHECK(o.temperature >= 0, "generate: --temperature must be >= 0");
-  const std::string prec = args.get("precision");
-  M2C_CHECK(prec == "fp32" || prec == "bf16", "generate: --precision '", prec, "': allowed fp32, bf16");
-  o.precision = prec == "bf16" ? tensor::Precision::bf16 : tensor::Precision::fp32;
-  if (prec == "bf16" && !tensor::bf16_gemm_available())
-    log_warn("generate --precision bf16: this CPU has no AVX512_BF16; the products run in fp32");
+  // Without AVX512_BF16, bf16 runs the fp32 kernel (tensor::gemm says so once).
+  o.precision = ops::precision_from_name(args.get("precision"), "generate: --precision");
   generate::Generator gen(args.get("run"));
   if (args.has("seed-codes")) {
     std::istringstream is(args.get("seed-codes"));

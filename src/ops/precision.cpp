@@ -1,6 +1,7 @@
 // The ops' compute precision (a per-thread setting read at forward time) and the per-step bf16
 // copies of the weights.
 #include <memory>
+#include <string>
 #include <unordered_map>
 #include <vector>
 
@@ -15,6 +16,12 @@ thread_local Bf16WeightCache* t_cache = nullptr;
 }  // namespace
 
 tensor::Precision precision() { return t_precision; }
+
+tensor::Precision precision_from_name(const std::string& name, const std::string& what) {
+  if (name == "fp32") return tensor::Precision::fp32;
+  M2C_CHECK(name == "bf16", what, " '", name, "': allowed fp32, bf16");
+  return tensor::Precision::bf16;
+}
 
 PrecisionScope::PrecisionScope(tensor::Precision p) : prev_(t_precision) { t_precision = p; }
 PrecisionScope::~PrecisionScope() { t_precision = prev_; }

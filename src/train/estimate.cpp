@@ -123,15 +123,14 @@ int64_t aistpp_train_items(const RunConfig& c) {
 
 RunEstimate estimate_run(const RunConfig& c, const EstimateOptions& o) {
   M2C_CHECK(o.steps >= 1 && o.warmup >= 0, "--estimate: needs >= 1 timed step and >= 0 warm-up steps");
-  M2C_CHECK(c.train.precision == "fp32" || c.train.precision == "bf16", "train.precision '",
-            c.train.precision, "': allowed fp32, bf16");
+  const tensor::Precision precision = ops::precision_from_name(c.train.precision, "train.precision");
   if (c.train.threads > 0) set_num_threads(c.train.threads);
   RunEstimate e;
   e.type = c.type();
   e.precision = c.train.precision;
   e.threads = num_threads();
-  const bool bf16 = c.train.precision == "bf16";
-  const ops::PrecisionScope scope(bf16 ? tensor::Precision::bf16 : tensor::Precision::fp32);
+  const bool bf16 = precision == tensor::Precision::bf16;
+  const ops::PrecisionScope scope(precision);
   std::function<void()> one_step;
   std::unique_ptr<Task> task;
   std::optional<optim::Adam> opt;

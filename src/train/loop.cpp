@@ -184,12 +184,10 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   const int ranks = comm.size(), me = comm.rank();
   const bool dp = ranks > 1, root = comm.is_root();
   if (cfg.threads > 0) set_num_threads(cfg.threads);
-  M2C_CHECK(cfg.precision == "fp32" || cfg.precision == "bf16", "train.precision '", cfg.precision,
-            "': allowed fp32, bf16");
-  const bool bf16 = cfg.precision == "bf16";
-  const ops::PrecisionScope precision_scope(bf16 ? tensor::Precision::bf16 : tensor::Precision::fp32);
-  if (bf16 && root && !tensor::bf16_gemm_available())
-    log_warn("train.precision bf16: this CPU has no AVX512_BF16; the products run in fp32");
+  // Without AVX512_BF16, bf16 runs the fp32 kernel (tensor::gemm says so once).
+  const tensor::Precision precision = ops::precision_from_name(cfg.precision, "train.precision");
+  const bool bf16 = precision == tensor::Precision::bf16;
+  const ops::PrecisionScope precision_scope(precision);
   if (root) {
     io::make_dirs(run_dir);
     remove_killed_temps(run_dir);

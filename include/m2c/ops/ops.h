@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "m2c/autograd/var.h"
@@ -63,6 +64,8 @@ inline Var operator/(float s, const Var& a) { return rdiv_scalar(s, a); }
 // Everything else (LayerNorm, softmax, GELU, dropout, losses, reductions, the VQ distances and
 // argmin, the optimizer) is fp32 whatever the setting. Default fp32, bit for bit as without it.
 tensor::Precision precision();
+// "fp32" or "bf16" as a Precision; any other name throws, naming `what` (e.g. "train.precision").
+tensor::Precision precision_from_name(const std::string& name, const std::string& what);
 
 // Sets precision() on this thread for its lifetime (nestable). bf16 where the CPU cannot run
 // the bf16 kernel runs fp32 (tensor::gemm logs that once).
