@@ -18,6 +18,7 @@
 #include <tuple>
 #include <vector>
 
+#include "im2col_reference.h"
 #include "m2c/base/parallel.h"
 #include "m2c/base/rng.h"
 #include "m2c/tensor/gemm.h"
@@ -442,13 +443,8 @@ TEST(GemmBf16, Im2colBothWays) {
     Rng rng(c.C * 131 + c.T);
     const int64_t L = c.N * c.T, ldx = L + 3, rows = c.C * c.K;
     const std::vector<float> x = rnd(c.C * ldx, rng);
-    std::vector<float> col(rows * L);
-    for (int64_t r = 0; r < rows; ++r)
-      for (int64_t l = 0; l < L; ++l) {
-        const int64_t t = l % c.T + r % c.K * c.d - c.p;
-        col[r * L + l] = t >= 0 && t < c.T ? x[r / c.K * ldx + l + r % c.K * c.d - c.p] : 0.f;
-      }
     const Im2colOperand im{x.data(), ldx, c.T, c.K, c.d, c.p};
+    const std::vector<float> col = materialise_im2col(im, c.C, L);
     for (bool tb : {false, true}) {
       const int64_t N = tb ? rows : L, Kd = tb ? L : rows;
       const std::vector<float> A = rnd(c.M * Kd, rng), C0 = rnd(c.M * N, rng);
