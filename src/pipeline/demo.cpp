@@ -78,6 +78,7 @@ std::vector<float> read_feat(const std::string& path, int64_t* T) {
 struct RunCurves {
   Series loss{"train loss", {}, {}}, val{"val loss", {}, {}};
   double last_kl = NAN;  // the train rows' "kl" at the last step that logged one (SM-GPT)
+  io::Json last_val;     // the last val row (its val_* terms), null when the run never validated
   std::vector<Series> plotted() const {  // the val series only where the run validated
     return val.x.empty() ? std::vector<Series>{loss} : std::vector<Series>{loss, val};
   }
@@ -98,6 +99,7 @@ RunCurves read_curves(const std::string& run_dir) {
     }
     if (j.contains("kl") && j["kl"].is_number()) c.last_kl = j["kl"].get<double>();
     if (j.contains("val_loss") && j["val_loss"].is_number()) {
+      c.last_val = j;
       val.x.push_back(step);
       val.y.push_back(j["val_loss"].get<double>());
     }
@@ -452,6 +454,12 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     res.stages.push_back(c);
   }
   res.gpt_last_kl = trained.back().curves.last_kl;
+  {  // the M2C codes' usage on the held-out songs (the last validation)
+    const io::Json& mv = trained[2].curves.last_val;
+    const auto term = [&](const char* k) { return mv.is_object() && mv.contains(k) && mv[k].is_number() ? mv[k].get<double>() : NAN; };
+    res.m2c_val_perplexity = {term("val_perplexity1"), term("val_perplexity2")};
+    res.m2c_val_dead = {term("val_dead1"), term("val_dead2")};
+  }
   io::atomic_write_text(ev + "/metrics.json",
                         io::Json{{"synthetic", true},
                                  {"model", metric_set_json(res.model)},
@@ -467,6 +475,8 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                                              {"model", motion_json(res.model_motion)},
                                              {"gt_codes_decoded", motion_json(res.recon_motion)}}},
                                  {"smgpt_last_kl", res.gpt_last_kl},
+                                 {"m2c_val_codes", {{"perplexity", {res.m2c_val_perplexity[0], res.m2c_val_perplexity[1]}},
+                                                    {"dead", {res.m2c_val_dead[0], res.m2c_val_dead[1]}}}},
                                  {"sampled", sampled ? io::Json{{"temperature", cfg.sampled_temperature},
                                                                 {"metrics", metric_set_json(res.sampled)},
                                                                 {"motion", motion_json(res.sampled_motion)},
@@ -524,6 +534,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   // Fig. 5: code-frequency distribution of C1 and C2 per genre over the test songs.
   const models::Model m2c = train::load_trained_model(m2c_run, "m2c");
   const int K = m2c.m2c->config().n_codes;
+  res.m2c_codes = K;
   std::map<std::string, std::vector<double>> c1, c2;
   {
     std::set<std::string> seen;
@@ -661,6 +672,13 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                                        "greedy decoding is close to deterministic)"
                                      : "")
          << ".\n\n";
+    if (std::isfinite(res.m2c_val_perplexity[0]) && std::isfinite(res.m2c_val_perplexity[1]))
+      md << "M2C's codes on the held-out songs (its last validation): perplexity " << fmt(res.m2c_val_perplexity[0], 2)
+         << " / " << fmt(res.m2c_val_perplexity[1], 2) << " of " << res.m2c_codes << " codes per codebook, "
+         << fmt(res.m2c_val_dead[0], 1) << " / " << fmt(res.m2c_val_dead[1], 1)
+         << " unused per batch; what SM-GPT hears of a song is this sequence of code pairs. At Bailando's 7.5 fps "
+            "preset, feature columns 52-437 (onset, beat, tempogram) are zero, as in the reference, so beats reach "
+            "M2C only through the MFCC and chroma.\n\n";
   }
   // The targets of issue 15, against the trivial baseline and GT first.
   struct Target {

@@ -92,6 +92,14 @@ TEST(DemoSlow, ReducedDemoWritesReportFiguresViewerAndResumes) {
   const auto metrics = m2c::io::parse_json_text(m2c::io::read_text_file(out + "/eval/metrics.json"), "metrics.json");
   EXPECT_TRUE(metrics["synthetic"].get<bool>());
   EXPECT_DOUBLE_EQ(metrics["model"]["fid_k"].get<double>(), r.model.fid_k);
+  // M2C's code usage on the held-out songs, from its last validation row.
+  EXPECT_EQ(r.m2c_codes, 55);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_TRUE(r.m2c_val_perplexity[i] >= 1.0 && r.m2c_val_perplexity[i] <= 55.0) << r.m2c_val_perplexity[i];
+    EXPECT_TRUE(r.m2c_val_dead[i] >= 0.0 && r.m2c_val_dead[i] < 55.0) << r.m2c_val_dead[i];
+    EXPECT_DOUBLE_EQ(metrics["m2c_val_codes"]["perplexity"][i].get<double>(), r.m2c_val_perplexity[i]);
+  }
+  EXPECT_NE(md.find("M2C's codes on the held-out songs (its last validation): perplexity "), std::string::npos);
 
   // Re-running reuses every stage: no checkpoint is rewritten and the table is the same.
   const auto t0 = fs::last_write_time(out + "/runs/smgpt/checkpoint.safetensors");

@@ -7,6 +7,7 @@
 // Shared steps (training a stage, generating a split, evaluating a folder) are exposed too.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -149,6 +150,8 @@ struct DemoResult {
   MotionStats sampled_motion;
   double sampled_genre_accuracy = NAN;
   double gpt_last_kl = NAN;  // SM-GPT's KL term at its last logged step (about 0: posterior collapse)
+  std::array<double, 2> m2c_val_perplexity{NAN, NAN}, m2c_val_dead{NAN, NAN};  // M2C's last validation
+  int m2c_codes = 0;                                                        // entries per M2C codebook
   std::vector<StageConvergence> stages;
   double seconds = 0;
   std::string report_path;
