@@ -24,6 +24,7 @@
 #include "m2c/models/registry.h"
 #include "m2c/ops/ops.h"
 #include "m2c/optim/optim.h"
+#include "m2c/train/estimate.h"
 
 namespace m2c::bench {
 
@@ -159,34 +160,13 @@ int bench_train_step(const std::vector<std::string>& argv) {
   m.train();
   const nn::ParamList ps = m.params();
   optim::Adam opt(nn::trainable(ps), s.adam);
-  const int B = s.batch, T = s.frames;
   // fixed random batch
-  Tensor x;
-  models::GptBatch gb;
-  if (model == "gpt") {
-    const auto& g = s.cfg.smgpt;
-    auto codes = [&](int v) {
-      std::vector<int64_t> c(B * T);
-      for (auto& e : c) e = static_cast<int64_t>(rng.randint(v));
-      return IndexTensor(Shape{B, T}, c);
-    };
-    gb.x_up = codes(g.vocab_up);
-    gb.x_down = codes(g.vocab_down);
-    gb.y_up = codes(g.vocab_up);
-    gb.y_down = codes(g.vocab_down);
-    gb.music = Tensor::randn(Shape{B, T, g.n_music}, rng);
-  } else {
-    x = Tensor::randn(Shape{B, T, model == "m2c" ? 438 : 72}, rng);
-  }
+  const train::RandomBatch batch = train::random_batch(s.cfg, s.batch, s.frames, rng);
   auto one_step = [&]() {
     std::optional<ops::Bf16WeightCache> wcache;  // as the trainer: weights converted once per step
     if (bf16) wcache.emplace();
     opt.zero_grad();
-    models::Losses l;
-    if (model == "gpt") l = m.smgpt->forward(gb, rng).losses;
-    else if (model == "m2c") l = m.m2c->forward(x).losses;
-    else l = m.pose_vqvae->forward(models::PoseBatch{x}, rng).losses;
-    l.total.backward();
+    train::random_batch_losses(m, batch, rng).total.backward();
     wcache.reset();
     opt.step();
   };
@@ -204,7 +184,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
   nlohmann::json r;
   r["model"] = model;
   r["size"] = size;
-  r["batch"] = B;
+  r["batch"] = s.batch;
   r["threads"] = threads;
   r["precision"] = precision;
   r["params"] = nn::param_count(ps);

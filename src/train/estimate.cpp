@@ -65,40 +65,14 @@ class RandomBatchStep {
     m_ = models::create_model(c.model, init);
     m_.train();
     opt_.emplace(nn::trainable(m_.params()), c.train.optim);
-    const int B = c.train.batch_size;
-    if (c.type() == "smgpt") {
-      const auto& g = c.model.smgpt;
-      const int T = g.block_size;
-      auto codes = [&](int v, int64_t last) {
-        std::vector<int64_t> x(static_cast<size_t>(B * T * last));
-        for (auto& e : x) e = static_cast<int64_t>(rng_.randint(static_cast<uint64_t>(v)));
-        return last == 1 ? tensor::IndexTensor(tensor::Shape{B, T}, x)
-                         : tensor::IndexTensor(tensor::Shape{B, T, last}, x);
-      };
-      gb_.x_up = codes(g.vocab_up, 1);
-      gb_.x_down = codes(g.vocab_down, 1);
-      gb_.y_up = codes(g.vocab_up, 1);
-      gb_.y_down = codes(g.vocab_down, 1);
-      if (g.music_entry == "codes")
-        gb_.music_codes = codes(g.n_codes, 2);
-      else
-        gb_.music = tensor::Tensor::randn(tensor::Shape{B, T, g.n_music}, rng_);
-    } else if (c.type() == "m2c") {
-      x_ = tensor::Tensor::randn(tensor::Shape{B, c.model.m2c.window, c.model.m2c.n_feat}, rng_);
-    } else {
-      x_ = tensor::Tensor::randn(tensor::Shape{B, c.pose_data.windows.window, 72}, rng_);
-    }
+    const int64_t T = c.type() == "smgpt" ? c.model.smgpt.block_size
+                      : c.type() == "m2c"   ? c.model.m2c.window
+                                            : c.pose_data.windows.window;
+    batch_ = random_batch(c.model, c.train.batch_size, T, rng_);
   }
   void step() {
     opt_->zero_grad();
-    models::Losses l;
-    if (c_.type() == "smgpt")
-      l = m_.smgpt->forward(gb_, rng_).losses;
-    else if (c_.type() == "m2c")
-      l = m_.m2c->forward(x_).losses;
-    else
-      l = m_.pose_vqvae->forward(models::PoseBatch{x_}, rng_).losses;
-    l.total.backward();
+    random_batch_losses(m_, batch_, rng_).total.backward();
     opt_->step();
   }
 
@@ -107,11 +81,44 @@ class RandomBatchStep {
   Rng rng_;
   models::Model m_;
   std::optional<optim::Adam> opt_;
-  models::GptBatch gb_;
-  tensor::Tensor x_;
+  RandomBatch batch_;
 };
 
 }  // namespace
+
+RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng& rng) {
+  M2C_CHECK(B >= 1 && T >= 1, "random_batch: batch ", B, " x ", T, " steps must be >= 1");
+  RandomBatch b;
+  b.type = m.type;
+  if (m.type == "smgpt") {
+    const auto& g = m.smgpt;
+    auto codes = [&](int v, int64_t last) {
+      std::vector<int64_t> x(static_cast<size_t>(B * T * last));
+      for (auto& e : x) e = static_cast<int64_t>(rng.randint(static_cast<uint64_t>(v)));
+      return last == 1 ? tensor::IndexTensor(tensor::Shape{B, T}, x) : tensor::IndexTensor(tensor::Shape{B, T, last}, x);
+    };
+    b.gpt.x_up = codes(g.vocab_up, 1);
+    b.gpt.x_down = codes(g.vocab_down, 1);
+    b.gpt.y_up = codes(g.vocab_up, 1);
+    b.gpt.y_down = codes(g.vocab_down, 1);
+    if (g.music_entry == "codes")
+      b.gpt.music_codes = codes(g.n_codes, 2);
+    else
+      b.gpt.music = tensor::Tensor::randn(tensor::Shape{B, T, g.n_music}, rng);
+  } else if (m.type == "m2c") {
+    b.x = tensor::Tensor::randn(tensor::Shape{B, T, m.m2c.n_feat}, rng);
+  } else {
+    M2C_CHECK(m.type == "pose_vqvae", "random_batch: unknown model type '", m.type, "'");
+    b.x = tensor::Tensor::randn(tensor::Shape{B, T, 72}, rng);
+  }
+  return b;
+}
+
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng) {
+  if (b.type == "smgpt") return m.smgpt->forward(b.gpt, rng).losses;
+  if (b.type == "m2c") return m.m2c->forward(b.x).losses;
+  return m.pose_vqvae->forward(models::PoseBatch{b.x}, rng).losses;
+}
 
 int64_t aistpp_train_items(const RunConfig& c) {
   // The README's basis (AIST++ train split, 952 sequences, Bailando's windows): 447 steps of 32

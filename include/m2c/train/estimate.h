@@ -9,7 +9,9 @@
 #include <cstdint>
 #include <string>
 
+#include "m2c/base/rng.h"
 #include "m2c/io/config.h"
+#include "m2c/models/registry.h"
 #include "m2c/train/run.h"
 
 namespace m2c::train {
@@ -35,6 +37,19 @@ struct RunEstimate {
   io::Json json() const;
   std::string text() const;  // the lines `m2c train --estimate` prints
 };
+
+// A training step's inputs of random values in a model's shapes: B samples of T steps (the
+// GPT: tokens, codes uniform over each vocabulary, dense music N(0, 1) or M2C code pairs; the
+// pose VQ-VAE and M2C: frames of N(0, 1) joints / features). For --estimate without data and
+// m2c_bench train-step.
+struct RandomBatch {
+  std::string type;
+  models::GptBatch gpt;  // smgpt
+  tensor::Tensor x;      // pose_vqvae (B, T, 72), m2c (B, T, n_feat)
+};
+RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng& rng);
+// The model's training losses on the batch (forward only; the caller runs backward).
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng);
 
 // AIST++'s train-split items per epoch for the type (and pose VQ-VAE stage): the basis of the
 // README's paper-scale table.
