@@ -42,6 +42,7 @@ using testing::synth_cache;
 
 struct Bound {
   double loss, weight, moment, element;
+  double max_above_fraction = -1;  // >= 0: at most this fraction of elements may differ by > 1e-5
 };
 constexpr Bound kRoundOff{1e-6, 1e-5, 1e-5, 1e-5};
 
@@ -96,6 +97,7 @@ struct Worst {
   double element = 0;  // max |a - b| over every element except the key biases
   double key_bias = 0; // max |a - b| over the key biases and their moments
   int64_t above = 0;   // elements with |a - b| > 1e-5
+  int64_t elements = 0;  // elements compared
   std::string loss_at, weight_at, moment_at, element_at;
 };
 
@@ -134,6 +136,7 @@ Worst compare_runs(const std::string& a, const std::string& b) {
       dd += d * d;
       nn += x[i] * x[i];
       w.above += d > 1e-5;
+      ++w.elements;
       if (key_bias) {
         w.key_bias = std::max(w.key_bias, d);
       } else if (d > w.element || std::isnan(d)) {
@@ -194,15 +197,18 @@ void expect_same_run(const std::string& a, const std::string& b, const std::stri
   const double adam_bound = 2.0 * c.train.optim.lr * static_cast<double>(metric_lines(a).size());
   const double element_bound = bound.element;
   std::printf("[dist] %s: loss/metric %.3g (%s); weight rel L2 %.3g (%s); moment rel L2 %.3g (%s); "
-              "element %.3g (%s), %lld elements > 1e-5; key biases %.3g\n",
+              "element %.3g (%s), %lld of %lld elements > 1e-5; key biases %.3g\n",
               what.c_str(), w.loss, w.loss_at.c_str(), w.weight, w.weight_at.c_str(), w.moment,
               w.moment_at.c_str(), w.element, w.element_at.c_str(), static_cast<long long>(w.above),
-              w.key_bias);
+              static_cast<long long>(w.elements), w.key_bias);
   EXPECT_LE(w.loss, bound.loss) << what << ": " << w.loss_at;
   EXPECT_LE(w.weight, bound.weight) << what << ": " << w.weight_at;
   EXPECT_LE(w.moment, bound.moment) << what << ": " << w.moment_at;
   EXPECT_LE(w.element, element_bound) << what << ": " << w.element_at;
   EXPECT_LE(w.key_bias, adam_bound) << what;
+  if (bound.max_above_fraction >= 0)
+    EXPECT_LE(static_cast<double>(w.above), bound.max_above_fraction * static_cast<double>(w.elements))
+        << what << ": " << w.above << " of " << w.elements << " elements differ by more than 1e-5";
 }
 
 std::string tiny(const std::string& name) { return std::string(M2C_SOURCE_DIR) + "/configs/tiny/" + name; }
@@ -263,7 +269,15 @@ TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
   const std::string cfg = tiny("smgpt.json");
   train(0, cfg, sets, root + "/one");
   train(2, cfg, sets, root + "/two");
-  expect_same_run(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks", kRoundOff);
+  // Adam's update m / sqrt(v) does not shrink with the gradient, so an element whose gradient is
+  // near zero can take a different step (up to about lr) when the two runs' sums round
+  // differently: its bound is one step, 2 lr. A sharding error (a wrong dropout mask or noise
+  // row) changes every gradient; the relative L2 bounds and "at most 1e-4 of the elements off
+  // by more than 1e-5" catch it. Measured: weight rel L2 4.5e-6, 2 of 3.64 M elements (weights and moments) above
+  // 1e-5, the largest 2.3e-5 (an MLP weight), with the per-element M2C codes of issue 15.
+  const double lr = load_run_dir_config(root + "/one").train.optim.lr;
+  expect_same_run(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks",
+                  Bound{kRoundOff.loss, kRoundOff.weight, kRoundOff.moment, 2 * lr, 1e-4});
   expect_same_validation(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks", 1e-4);
   auto frozen = sets;
   frozen.push_back("train.optim.lr=0");
