@@ -273,8 +273,8 @@ TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
   // near zero can take a different step (up to about lr) when the two runs' sums round
   // differently: its bound is one step, 2 lr. A sharding error (a wrong dropout mask or noise
   // row) changes every gradient; the relative L2 bounds and "at most 1e-4 of the elements off
-  // by more than 1e-5" catch it. Measured: weight rel L2 4.5e-6, 2 of 3.64 M elements (weights and moments) above
-  // 1e-5, the largest 2.3e-5 (an MLP weight), with the per-element M2C codes of issue 15.
+  // by more than 1e-5" catch it. Measured with the per-element M2C codes of issue 15: weight
+  // rel L2 4.5e-6; 2 of 3.64 M elements (weights and moments) above 1e-5, the largest 2.3e-5.
   const double lr = load_run_dir_config(root + "/one").train.optim.lr;
   expect_same_run(root + "/one", root + "/two", "smgpt 1 process vs 2 ranks",
                   Bound{kRoundOff.loss, kRoundOff.weight, kRoundOff.moment, 2 * lr, 1e-4});
