@@ -206,9 +206,10 @@ void expect_same_run(const std::string& a, const std::string& b, const std::stri
   EXPECT_LE(w.moment, bound.moment) << what << ": " << w.moment_at;
   EXPECT_LE(w.element, element_bound) << what << ": " << w.element_at;
   EXPECT_LE(w.key_bias, adam_bound) << what;
-  if (bound.max_above_fraction >= 0)
+  if (bound.max_above_fraction >= 0) {
     EXPECT_LE(static_cast<double>(w.above), bound.max_above_fraction * static_cast<double>(w.elements))
         << what << ": " << w.above << " of " << w.elements << " elements differ by more than 1e-5";
+  }
 }
 
 std::string tiny(const std::string& name) { return std::string(M2C_SOURCE_DIR) + "/configs/tiny/" + name; }
