@@ -456,7 +456,9 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   res.gpt_last_kl = trained.back().curves.last_kl;
   {  // the M2C codes' usage on the held-out songs (the last validation)
     const io::Json& mv = trained[2].curves.last_val;
-    const auto term = [&](const char* k) { return mv.is_object() && mv.contains(k) && mv[k].is_number() ? mv[k].get<double>() : NAN; };
+    const auto term = [&](const char* k) {
+      return mv.is_object() && mv.contains(k) && mv[k].is_number() ? mv[k].get<double>() : NAN;
+    };
     res.m2c_val_perplexity = {term("val_perplexity1"), term("val_perplexity2")};
     res.m2c_val_dead = {term("val_dead1"), term("val_dead2")};
   }

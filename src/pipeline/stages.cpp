@@ -24,9 +24,7 @@ namespace {
 std::vector<std::string> run_outputs(const std::string& run_dir) {
   return {train::checkpoint_path(run_dir), train::run_config_path(run_dir), train::metrics_path(run_dir)};
 }
-}  // namespace
 
-namespace {
 // The key of a resolved run config: its JSON, without train.precision when that is the default
 // fp32 (so runs made before the key existed keep theirs).
 std::string config_key(io::Json resolved, const std::string& upstream_key) {

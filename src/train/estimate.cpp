@@ -60,7 +60,7 @@ std::string bytes_str(double b) {
 // One training step on random inputs of the configured shapes (no data, no frozen models).
 class RandomBatchStep {
  public:
-  explicit RandomBatchStep(const RunConfig& c) : c_(c), rng_(static_cast<uint64_t>(c.train.seed)) {
+  explicit RandomBatchStep(const RunConfig& c) : rng_(static_cast<uint64_t>(c.train.seed)) {
     Rng init(static_cast<uint64_t>(c.train.seed));
     m_ = models::create_model(c.model, init);
     m_.train();
@@ -77,7 +77,6 @@ class RandomBatchStep {
   }
 
  private:
-  const RunConfig& c_;
   Rng rng_;
   models::Model m_;
   std::optional<optim::Adam> opt_;
