@@ -6,14 +6,12 @@
 #include <string>
 #include <vector>
 
+#include "m2c/base/measure.h"  // now_s, median, peak_rss_bytes
+
 namespace m2c::bench {
 
-// Peak resident set size of this process in MiB (from getrusage).
-double peak_rss_mb();
-// Median of a list of timings.
-double median(std::vector<double> v);
-// Wall-clock seconds since an arbitrary epoch (steady clock).
-double now_s();
+// Peak resident set size of this process in MiB.
+inline double peak_rss_mb() { return peak_rss_bytes() / (1024.0 * 1024.0); }
 // Empty when numpy/PyTorch will run on OpenBLAS (the anchor of ../shared/bench/README.md); else
 // a warning naming the BLAS that libblas.so.3 resolves to (e.g. Debian's reference BLAS, which
 // makes the anchors 10-50x slower) and the package that fixes it.

@@ -1,16 +1,14 @@
 // m2c train --estimate (estimate.h).
 #include "m2c/train/estimate.h"
 
-#include <sys/resource.h>
-
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <optional>
 #include <sstream>
 
 #include "m2c/base/error.h"
 #include "m2c/base/log.h"
+#include "m2c/base/measure.h"
 #include "m2c/base/parallel.h"
 #include "m2c/base/rng.h"
 #include "m2c/models/registry.h"
@@ -20,22 +18,6 @@
 namespace m2c::train {
 
 namespace {
-
-double now_s() {
-  using namespace std::chrono;
-  return duration<double>(steady_clock::now().time_since_epoch()).count();
-}
-
-double peak_rss_bytes() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return 1024.0 * static_cast<double>(u.ru_maxrss);
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
 
 std::string fmt(double v, int prec) {
   std::ostringstream os;

@@ -2,7 +2,6 @@
 #include "m2c/train/loop.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
@@ -14,6 +13,7 @@
 #include <sstream>
 
 #include "m2c/base/log.h"
+#include "m2c/base/measure.h"
 #include "m2c/base/parallel.h"
 #include "m2c/io/file.h"
 #include "m2c/ops/ops.h"
@@ -31,11 +31,6 @@ io::NdArray i64_scalar(int64_t v) {
   a.bytes.resize(8);
   std::memcpy(a.bytes.data(), &v, 8);
   return a;
-}
-
-double now_s() {
-  using namespace std::chrono;
-  return duration<double>(steady_clock::now().time_since_epoch()).count();
 }
 
 // Keys of the "train" section that may differ between a run and its resumption.
