@@ -74,6 +74,14 @@ CrossCondGpt::CrossCondGpt(const GptConfig& c, Rng& rng) : cfg_(c) {
       nn::init_normal_(p, 0.f, 0.02f, rng);
     }
   });
+  // With log-variance biases 0, z starts as N(0, 1) noise, about 50x the N(0, 0.02) embeddings it
+  // is added to, so the music stream begins as noise; z_logvar_init sets its starting scale.
+  if (c.res_sampling && c.z_logvar_init != 0.f) {
+    for (nn::Linear* l : {&samp_prior, &samp_post}) {
+      float* b = l->bias.data().data();
+      for (int i = C; i < 2 * C; ++i) b[i] = c.z_logvar_init;
+    }
+  }
 }
 
 void CrossCondGpt::visit_params(const ParamVisitor& v, std::string_view prefix) {
@@ -186,6 +194,10 @@ CrossCondGpt::Features CrossCondGpt::base_forward(const GptBatch& b, const nn::F
       const Var ratio = ops::div(ops::add(ops::exp(lv_q), ops::square(ops::sub(mu_q, mu_p))), ops::exp(lv_p));
       const Var kl = ops::mul_scalar(ops::add_scalar(ops::add(ops::sub(lv_p, lv_q), ratio), -1.f), 0.5f);
       f.kl = ops::mul_scalar(ops::sum(kl), 1.0f / static_cast<float>(B * t));
+      const Tensor& lq = lv_q.data();
+      double sd = 0.0;
+      for (int64_t i = 0; i < lq.numel(); ++i) sd += std::exp(0.5 * static_cast<double>(lq.data()[i]));
+      f.z_sd = sd / static_cast<double>(lq.numel());
     } else {
       z = ops::add(mu_p, ops::mul(ops::exp(ops::mul_scalar(lv_p, 0.5f)), ev));
     }
@@ -230,6 +242,7 @@ GptOutput CrossCondGpt::forward(const GptBatch& b, Rng& rng, float w_kl) {
   if (f.kl.defined()) {
     out.losses.add("kl", f.kl.item());
     out.losses.add("w_kl", w_kl);
+    out.losses.add("z_sd", f.z_sd);
   }
   return out;
 }

@@ -222,6 +222,30 @@ TEST(KlAnnealing, LinearRampThenConstantAndTotal) {
   }
 }
 
+TEST(ResidualSampling, LogvarInitSetsTheStartingScaleOfZ) {
+  // z_sd: the mean posterior sigma of a training forward; the log-variance biases set it at init
+  // (the weights, N(0, 0.02) on inputs of that scale, move log sigma^2 by well under 1 %).
+  Rng rng(12);
+  ModelConfig mc = tiny("smgpt");
+  mc.smgpt.res_sampling = true;
+  mc.smgpt.music_entry = "codes";
+  GptBatch b;
+  b.x_up = IndexTensor(Shape{2, 5}, std::vector<int64_t>{1, 2, 3, 4, 5, 6, 7, 8, 9, 10});
+  b.x_down = b.y_up = b.y_down = b.x_up;
+  b.music_codes = IndexTensor(Shape{2, 5, 2}, 4);
+  for (const float init : {0.f, static_cast<float>(2.0 * std::log(0.02))}) {
+    mc.smgpt.z_logvar_init = init;
+    Model g = create_model(mc, rng);
+    const int C = mc.smgpt.n_embd;
+    for (const nn::Linear* l : {&g.smgpt->samp_prior, &g.smgpt->samp_post}) {
+      const std::vector<float> bias = l->bias.data().to_vector();
+      for (int i = 0; i < 2 * C; ++i) ASSERT_EQ(bias[i], i < C ? 0.f : init) << i;
+    }
+    const GptOutput o = g.smgpt->forward(b, rng, 1.f);
+    EXPECT_NEAR(o.losses.term("z_sd"), std::exp(0.5 * init), 0.01 * std::exp(0.5 * init)) << init;
+  }
+}
+
 TEST(Sampling, GreedyAndTemperature) {
   Rng rng(8);
   const Tensor l = Tensor::from_vector(Shape{2, 3}, {0.f, 5.f, 1.f, 2.f, 0.f, 1.f});

@@ -47,6 +47,7 @@ struct GptConfig {
   bool res_sampling = false;
   float kl_max_weight = 1.0f;
   float kl_anneal_frac = 0.1f;
+  float z_logvar_init = 0.f;
   template <class V>
   void fields(V& v) {
     v(block_size, "block_size", "[1,inf)", "steps per stream (Bailando: 29)");
@@ -66,6 +67,8 @@ struct GptConfig {
     v(res_sampling, "res_sampling", "", "residual sampling: c = h + z, loss + w_kl KL(q || p)");
     v(kl_max_weight, "kl_max_weight", "[0,inf)", "final KL weight");
     v(kl_anneal_frac, "kl_anneal_frac", "[0,1]", "linear 0 -> max over this fraction of training steps");
+    v(z_logvar_init, "z_logvar_init", "(-inf,inf)",
+      "initial log sigma^2 of the prior and posterior of z (their log-variance biases; 0: sigma 1)");
   }
 };
 
@@ -124,6 +127,7 @@ class CrossCondGpt : public nn::Module {
   struct Features {
     Var x;   // (B, 3t, C) after gpt_base
     Var kl;  // scalar or undefined
+    double z_sd = 0.0;  // mean standard deviation of the posterior's z (residual sampling)
   };
   Features base_forward(const GptBatch& b, const nn::ForwardCtx& ctx, bool posterior) const;
   void check_batch(const GptBatch& b, bool targets) const;
