@@ -77,7 +77,8 @@ std::vector<float> read_feat(const std::string& path, int64_t* T) {
 // per epoch (the val rows) at the step it was logged.
 struct RunCurves {
   Series loss{"train loss", {}, {}}, val{"val loss", {}, {}};
-  double last_kl = NAN;  // the train rows' "kl" at the last step that logged one (SM-GPT)
+  double last_kl = NAN;    // the train rows' "kl" at the last step that logged one (SM-GPT)
+  double last_z_sd = NAN;  // and their "z_sd", the posterior's mean sigma of z
   io::Json last_val;     // the last val row (its val_* terms), null when the run never validated
   std::vector<Series> plotted() const {  // the val series only where the run validated
     return val.x.empty() ? std::vector<Series>{loss} : std::vector<Series>{loss, val};
@@ -98,6 +99,7 @@ RunCurves read_curves(const std::string& run_dir) {
       loss.y.push_back(j["loss"].get<double>());
     }
     if (j.contains("kl") && j["kl"].is_number()) c.last_kl = j["kl"].get<double>();
+    if (j.contains("z_sd") && j["z_sd"].is_number()) c.last_z_sd = j["z_sd"].get<double>();
     if (j.contains("val_loss") && j["val_loss"].is_number()) {
       c.last_val = j;
       val.x.push_back(step);
@@ -454,6 +456,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     res.stages.push_back(c);
   }
   res.gpt_last_kl = trained.back().curves.last_kl;
+  res.gpt_last_z_sd = trained.back().curves.last_z_sd;
   {  // the M2C codes' usage on the held-out songs (the last validation)
     const io::Json& mv = trained[2].curves.last_val;
     const auto term = [&](const char* k) {
@@ -477,6 +480,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                                              {"model", motion_json(res.model_motion)},
                                              {"gt_codes_decoded", motion_json(res.recon_motion)}}},
                                  {"smgpt_last_kl", res.gpt_last_kl},
+                                 {"smgpt_last_z_sd", res.gpt_last_z_sd},
                                  {"m2c_val_codes", {{"perplexity", {res.m2c_val_perplexity[0], res.m2c_val_perplexity[1]}},
                                                     {"dead", {res.m2c_val_dead[0], res.m2c_val_dead[1]}}}},
                                  {"sampled", sampled ? io::Json{{"temperature", cfg.sampled_temperature},
@@ -673,6 +677,10 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
          << (res.gpt_last_kl < 1e-2 ? " (posterior collapse: the residual-sampling latent carries almost nothing, so "
                                        "greedy decoding is close to deterministic)"
                                      : "")
+         << (std::isfinite(res.gpt_last_z_sd)
+                 ? str_cat("; the posterior's sigma of z, which is added to the music entry, is ",
+                           fmt(res.gpt_last_z_sd, 4))
+                 : std::string())
          << ".\n\n";
     if (std::isfinite(res.m2c_val_perplexity[0]) && std::isfinite(res.m2c_val_perplexity[1]))
       md << "M2C's codes on the held-out songs (its last validation): perplexity " << fmt(res.m2c_val_perplexity[0], 2)

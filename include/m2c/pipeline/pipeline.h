@@ -150,6 +150,7 @@ struct DemoResult {
   MotionStats sampled_motion;
   double sampled_genre_accuracy = NAN;
   double gpt_last_kl = NAN;  // SM-GPT's KL term at its last logged step (about 0: posterior collapse)
+  double gpt_last_z_sd = NAN;  // and the posterior's mean sigma of z there
   std::array<double, 2> m2c_val_perplexity{NAN, NAN}, m2c_val_dead{NAN, NAN};  // M2C's last validation
   int m2c_codes = 0;                                                        // entries per M2C codebook
   std::vector<StageConvergence> stages;
