@@ -2,7 +2,8 @@
 // weights, plus the mask builders (boolean -> additive, the GPT's 3x3 tiled block-causal mask).
 // Heads are read in place from (B, T, C) with row stride C (no permute copies); each (batch,
 // head) pair is one task of serial GEMMs, run in parallel (disjoint outputs). The softmax weights
-// P are saved; dropout masks are regenerated from the counter-based key.
+// P are saved in fp32, q, k and v as bf16 copies under ops::saved_bf16() (they feed only
+// products); dropout masks are regenerated from the counter-based key.
 #include <cmath>
 #include <limits>
 
@@ -38,7 +39,7 @@ void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
 }
 
 // y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights.
-void attention_forward(const float* q, const float* k, const float* v, const float* mask,
+void attention_forward(tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v, const float* mask,
                        const AttnGeom& g, float* P, float* y) {
   const int64_t TT = g.Tq * g.Tk;
   const int nt = std::max(1, num_threads());
@@ -46,9 +47,9 @@ void attention_forward(const float* q, const float* k, const float* v, const flo
   M2C_PARALLEL_FOR_IF(4.0 * g.B * g.H * TT * g.D >= 4.0e6)
   for (int64_t bh = 0; bh < g.B * g.H; ++bh) {
     const int64_t b = bh / g.H, h = bh % g.H;
-    const float* qb = q + b * g.Tq * g.C + h * g.D;
-    const float* kb = k + b * g.Tk * g.C + h * g.D;
-    const float* vb = v + b * g.Tk * g.C + h * g.D;
+    const tensor::GemmIn qb = q.at(b * g.Tq * g.C + h * g.D);
+    const tensor::GemmIn kb = k.at(b * g.Tk * g.C + h * g.D);
+    const tensor::GemmIn vb = v.at(b * g.Tk * g.C + h * g.D);
     float* S = P + bh * TT;
     gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, qb, g.C, kb, g.C, 0.f, S, g.Tk, g.prec);
     const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
@@ -82,7 +83,7 @@ void attention_forward(const float* q, const float* k, const float* v, const flo
 }
 
 // dq, dk, dv (+=) from dy (B, Tq, C); any of them may be null.
-void attention_backward(const float* dy, const float* q, const float* k, const float* v,
+void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v,
                         const float* P, const AttnGeom& g, float* dq, float* dk, float* dv) {
   const int64_t TT = g.Tq * g.Tk;
   const int nt = std::max(1, num_threads());
@@ -104,7 +105,7 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
       gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, 1.f, dv + ko, g.C, g.prec);
     if (!dq && !dk) continue;
     // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
-    gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v + ko, g.C, 0.f, dS, g.Tk, g.prec);
+    gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v.at(ko), g.C, 0.f, dS, g.Tk, g.prec);
     if (g.p > 0.f) {
       apply_counter_dropout(dS, TT, g.p, sc, g.key, g.counter0 + static_cast<uint64_t>(bh * TT), dS,
                             false);
@@ -117,9 +118,11 @@ void attention_backward(const float* dy, const float* q, const float* k, const f
       for (int64_t j = 0; j < g.Tk; ++j) r[j] = pr[j] * (r[j] - s);
     }
     if (dq)
-      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k + ko, g.C, 1.f, dq + qo, g.C, g.prec);
+      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k.at(ko), g.C, 1.f, dq + qo, g.C,
+                  g.prec);
     if (dk)
-      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q + qo, g.C, 1.f, dk + ko, g.C, g.prec);
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q.at(qo), g.C, 1.f, dk + ko, g.C,
+                  g.prec);
   }
 }
 
@@ -150,17 +153,18 @@ Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, Atte
               " must be ", m2.str(), " or ", m3.str());
     g.mask_batched = mask.shape() == m3;
   }
-  const Tensor tq = q.data(), tk = k.data(), tv = v.data();
+  const SavedOperand sq = save_operand(q, g.prec), sk = save_operand(k, g.prec),
+                     sv = save_operand(v, g.prec);
   Tensor P = Tensor::empty(Shape{g.B, g.H, g.Tq, g.Tk});
   Tensor y = Tensor::empty(q.shape());
-  attention_forward(tq.data(), tk.data(), tv.data(), mask.defined() ? mask.data() : nullptr, g,
-                    P.data(), y.data());
+  attention_forward(sq.in(), sk.in(), sv.in(), mask.defined() ? mask.data() : nullptr, g, P.data(),
+                    y.data());
   return autograd::make_result(
-      y, "attention", {q, k, v}, [tq, tk, tv, P, g](const Tensor& gy, std::span<const Var> in) {
+      y, "attention", {q, k, v}, [sq, sk, sv, P, g](const Tensor& gy, std::span<const Var> in) {
         float* dq = in[0].requires_grad() ? gptr(in[0]) : nullptr;
         float* dk = in[1].requires_grad() ? gptr(in[1]) : nullptr;
         float* dv = in[2].requires_grad() ? gptr(in[2]) : nullptr;
-        attention_backward(gy.data(), tq.data(), tk.data(), tv.data(), P.data(), g, dq, dk, dv);
+        attention_backward(gy.data(), sq.in(), sk.in(), sv.in(), P.data(), g, dq, dk, dv);
       });
 }
 

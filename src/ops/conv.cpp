@@ -10,6 +10,9 @@
 // In CNT layout a group of samples already lies side by side along each channel row, so the
 // GEMMs read and write the activations in place (no gather / scatter), and a 1-tap, stride-1,
 // unpadded conv needs no im2col or col2im either. Both layouts give the same bits.
+// Under ops::saved_bf16() the backward keeps x as a bf16 copy (it feeds only products), so the
+// activation-side operands here are tensor::GemmIn, fp32 or bf16-stored; a gather or an im2col
+// of a bf16 one widens it exactly into fp32 buffers.
 #include <algorithm>
 #include <cstring>
 
@@ -43,8 +46,9 @@ Lay lay(const Geom& g, int64_t C, int64_t T) { return g.cnt ? Lay{T, g.N * T} : 
 
 // col (C K, gn Tcol) with row stride ldcol, for samples j < gn of src (sample j at src +
 // j ls.sample, channel rows ls.row apart): col[(c K + k), j Tcol + t] = src_j[c, t s - p + k d]
-// (0 outside).
-void im2col(const float* src, Lay ls, int64_t C, int64_t Tsrc, const Geom& g, int64_t gn, int64_t Tcol,
+// (0 outside). T: float or bf16 (uint16_t) storage.
+template <class T>
+void im2col(const T* src, Lay ls, int64_t C, int64_t Tsrc, const Geom& g, int64_t gn, int64_t Tcol,
             float* col, int64_t ldcol) {
   const int64_t K = g.K;
   const int s = g.s;
@@ -53,19 +57,19 @@ void im2col(const float* src, Lay ls, int64_t C, int64_t Tsrc, const Geom& g, in
     for (int64_t k = 0; k < K; ++k) {
       const int64_t base = k * g.d - g.p;
       for (int64_t j = 0; j < gn; ++j) {
-        const float* sr = src + j * ls.sample + c * ls.row;
+        const T* sr = src + j * ls.sample + c * ls.row;
         float* cr = col + (c * K + k) * ldcol + j * Tcol;
         if (s == 1) {
           // Valid t: 0 <= t + base < Tsrc.
           const int64_t t0 = std::clamp<int64_t>(-base, 0, Tcol);
           const int64_t t1 = std::clamp<int64_t>(Tsrc - base, t0, Tcol);
           for (int64_t t = 0; t < t0; ++t) cr[t] = 0.f;
-          for (int64_t t = t0; t < t1; ++t) cr[t] = sr[t + base];  // short rows: no memcpy call
+          for (int64_t t = t0; t < t1; ++t) cr[t] = widen(sr[t + base]);  // short rows: no memcpy
           for (int64_t t = t1; t < Tcol; ++t) cr[t] = 0.f;
         } else {
           for (int64_t t = 0; t < Tcol; ++t) {
             const int64_t i = t * s + base;
-            cr[t] = i >= 0 && i < Tsrc ? sr[i] : 0.f;
+            cr[t] = i >= 0 && i < Tsrc ? widen(sr[i]) : 0.f;
           }
         }
       }
@@ -151,15 +155,17 @@ int64_t batch_group(int64_t N, int64_t len, int64_t rows) {
 }
 
 // dst (C, ld) [c, j T + t] = src (N, C, T) [n0 + j, c, t] for j < gn.
-void gather_samples(const float* src, int64_t n0, int64_t gn, int64_t C, int64_t T, float* dst,
+void gather_samples(tensor::GemmIn src, int64_t n0, int64_t gn, int64_t C, int64_t T, float* dst,
                     int64_t ld) {
-  M2C_PARALLEL_FOR_IF(gn > 1 && gn * C * T >= kParallelElems)
-  for (int64_t j = 0; j < gn; ++j)
-    for (int64_t c = 0; c < C; ++c) {
-      const float* s = src + ((n0 + j) * C + c) * T;
-      float* d = dst + c * ld + j * T;
-      for (int64_t t = 0; t < T; ++t) d[t] = s[t];
-    }
+  with_operand(src, [&](const auto* sp) {
+    M2C_PARALLEL_FOR_IF(gn > 1 && gn * C * T >= kParallelElems)
+    for (int64_t j = 0; j < gn; ++j)
+      for (int64_t c = 0; c < C; ++c) {
+        const auto* s = sp + ((n0 + j) * C + c) * T;
+        float* d = dst + c * ld + j * T;
+        for (int64_t t = 0; t < T; ++t) d[t] = widen(s[t]);
+      }
+  });
 }
 
 // dst (N, C, T) [n0 + j, c, t] (= or +=) src (C, ld) [c, j T + t] for j < gn.
@@ -180,25 +186,25 @@ void scatter_samples(const float* src, int64_t ld, int64_t n0, int64_t gn, int64
 // The im2col side of a conv GEMM for samples [n0, n0 + gn): the activations themselves (direct),
 // the GEMM's implicit im2col, or im2col materialised into col (CK, L).
 struct ColSource {
-  const float* p = nullptr;
+  tensor::GemmIn p{static_cast<const float*>(nullptr)};
   int64_t ld = 0;
   bool implicit = false;
   tensor::Im2colOperand im{};
 };
-ColSource col_source(const float* src, int64_t Cs, int64_t Ts, int64_t Tc, const Geom& g, int64_t n0,
+ColSource col_source(tensor::GemmIn src, int64_t Cs, int64_t Ts, int64_t Tc, const Geom& g, int64_t n0,
                      int64_t gn, Tensor& col, int64_t L) {
   const Lay ls = lay(g, Cs, Ts);
   ColSource o;
-  o.p = src + n0 * ls.sample;
+  o.p = src.at(n0 * ls.sample);
   o.ld = ls.row;
   if (g.direct()) return o;
   if (g.implicit(Ts, Tc)) {
     o.implicit = true;
-    o.im = {o.p, ls.row, Ts, g.K, g.d, g.p};
+    o.im = {o.p.f32, ls.row, Ts, g.K, g.d, g.p, o.p.bf16};
     return o;
   }
   if (!col.defined()) col = Tensor::empty(Shape{Cs * g.K, L});
-  im2col(o.p, ls, Cs, Ts, g, gn, Tc, col.data(), L);
+  with_operand(o.p, [&](const auto* sp) { im2col(sp, ls, Cs, Ts, g, gn, Tc, col.data(), L); });
   o.p = col.data();
   o.ld = L;
   return o;
@@ -220,7 +226,7 @@ void gemm_col(bool trans, int64_t M, int64_t N, int64_t Kd, tensor::GemmIn A, in
 // (columns n0 Tc ... of rows g.N Tc apart).
 
 // out[n] (R, Tc) = [out[n] +] W (R, CK) @ im2col(src[n] (Cs, Ts)) (CK, Tc), CK = Cs K.
-void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, tensor::GemmIn w, int64_t R,
+void w_times_im2col(tensor::GemmIn src, int64_t Cs, int64_t Ts, tensor::GemmIn w, int64_t R,
                     int64_t Tc, const Geom& g, bool accumulate, float* out, tensor::Precision prec) {
   const int64_t CK = Cs * g.K;
   const int64_t G = batch_group(g.N, Tc, CK + R), L = G * Tc;
@@ -241,7 +247,7 @@ void w_times_im2col(const float* src, int64_t Cs, int64_t Ts, tensor::GemmIn w, 
 }
 
 // out[n] (Cd, Td) = [out[n] +] col2im(W^T (CK, R) @ src[n] (R, Tc)), CK = Cd K.
-void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, tensor::GemmIn w, int64_t Cd,
+void col2im_of_wt_times(tensor::GemmIn src, int64_t R, int64_t Tc, tensor::GemmIn w, int64_t Cd,
                         int64_t Td, const Geom& g, bool accumulate, float* out,
                         tensor::Precision prec) {
   const int64_t CK = Cd * g.K;
@@ -252,7 +258,7 @@ void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, tensor::GemmIn 
   Tensor srcG = in_place ? Tensor() : Tensor::empty(Shape{R, L});
   for (int64_t n0 = 0; n0 < g.N; n0 += G) {
     const int64_t gn = std::min(G, g.N - n0);
-    const float* sp = src + n0 * ls.sample;
+    tensor::GemmIn sp = src.at(n0 * ls.sample);
     int64_t lds = ls.row;
     if (!in_place) {
       gather_samples(src, n0, gn, R, Tc, srcG.data(), L);
@@ -270,7 +276,7 @@ void col2im_of_wt_times(const float* src, int64_t R, int64_t Tc, tensor::GemmIn 
 }
 
 // dw (R, CK) += sum_n a[n] (R, Tc) @ im2col(src[n] (Cs, Ts))^T, CK = Cs K.
-void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_t Cs, int64_t Ts,
+void weight_grad(tensor::GemmIn a, int64_t R, int64_t Tc, tensor::GemmIn src, int64_t Cs, int64_t Ts,
                  const Geom& g, float* dw, tensor::Precision prec) {
   const int64_t CK = Cs * g.K;
   const int64_t G = group_size(g.N, Tc), L = G * Tc;
@@ -280,7 +286,7 @@ void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_
   for (int64_t n0 = 0; n0 < g.N; n0 += G) {
     const int64_t gn = std::min(G, g.N - n0);
     const ColSource b = col_source(src, Cs, Ts, Tc, g, n0, gn, colG, L);
-    const float* A = a + n0 * la.sample;
+    tensor::GemmIn A = a.at(n0 * la.sample);
     int64_t lda = la.row;
     if (!in_place) {
       gather_samples(a, n0, gn, R, Tc, aG.data(), L);
@@ -292,25 +298,25 @@ void weight_grad(const float* a, int64_t R, int64_t Tc, const float* src, int64_
 }
 
 // ---- conv1d: x (N, Cin, T), w (Cout, Cin, K) -> y (N, Cout, To) ----
-void conv1d_forward(const float* x, tensor::GemmIn w, const Geom& g, float* y, tensor::Precision prec) {
+void conv1d_forward(tensor::GemmIn x, tensor::GemmIn w, const Geom& g, float* y, tensor::Precision prec) {
   w_times_im2col(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
 // dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
-void conv1d_backward(const float* dy, const float* x, tensor::GemmIn w, const Geom& g, float* dx,
+void conv1d_backward(const float* dy, tensor::GemmIn x, tensor::GemmIn w, const Geom& g, float* dx,
                      float* dw, tensor::Precision prec) {
   if (dx) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
   if (dw) weight_grad(dy, g.Cout, g.To, x, g.Cin, g.T, g, dw, prec);
 }
 
 // ---- conv_transpose1d: x (N, Cin, T), w (Cin, Cout, K) -> y (N, Cout, To) ----
-void conv_transpose1d_forward(const float* x, tensor::GemmIn w, const Geom& g, float* y,
+void conv_transpose1d_forward(tensor::GemmIn x, tensor::GemmIn w, const Geom& g, float* y,
                               tensor::Precision prec) {
   col2im_of_wt_times(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
 // dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
-void conv_transpose1d_backward(const float* dy, const float* x, tensor::GemmIn w, const Geom& g,
+void conv_transpose1d_backward(const float* dy, tensor::GemmIn x, tensor::GemmIn w, const Geom& g,
                                float* dx, float* dw, tensor::Precision prec) {
   if (dx) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
   if (dw) weight_grad(x, g.Cin, g.T, dy, g.Cout, g.To, g, dw, prec);
@@ -318,27 +324,28 @@ void conv_transpose1d_backward(const float* dy, const float* x, tensor::GemmIn w
 
 Var conv_common(const Var& x, const Var& w, const Var& b, const Geom& g, bool transposed,
                 const char* name) {
-  const Tensor tx = x.data(), tw = w.data();
+  const Tensor tw = w.data();
   const tensor::Precision prec = precision();
   const WeightOperand wop = weight_operand(tw, prec);
+  const SavedOperand sx = save_operand(x, prec);  // x feeds only products
   Tensor y = Tensor::empty(g.cnt ? Shape{g.Cout, g.N, g.To} : Shape{g.N, g.Cout, g.To});
   if (transposed)
-    conv_transpose1d_forward(tx.data(), wop.in(), g, y.data(), prec);
+    conv_transpose1d_forward(sx.in(), wop.in(), g, y.data(), prec);
   else
-    conv1d_forward(tx.data(), wop.in(), g, y.data(), prec);
+    conv1d_forward(sx.in(), wop.in(), g, y.data(), prec);
   if (b.defined()) add_bias(b.data().data(), g, g.Cout, g.To, lay(g, g.Cout, g.To), y.data());
   std::vector<Var> inputs{x, w};
   if (b.defined()) inputs.push_back(b);
   return autograd::make_result(y, name, std::move(inputs),
-                               [tx, tw, wop, g, transposed, prec](const Tensor& gy, std::span<const Var> in) {
+                               [sx, tw, wop, g, transposed, prec](const Tensor& gy, std::span<const Var> in) {
                                  float* dx = in[0].requires_grad() ? gptr(in[0]) : nullptr;
                                  float* dw = in[1].requires_grad() ? gptr(in[1]) : nullptr;
                                  if (dx || dw) {
                                    if (transposed)
-                                     conv_transpose1d_backward(gy.data(), tx.data(), wop.in(), g,
+                                     conv_transpose1d_backward(gy.data(), sx.in(), wop.in(), g,
                                                                dx, dw, prec);
                                    else
-                                     conv1d_backward(gy.data(), tx.data(), wop.in(), g, dx, dw, prec);
+                                     conv1d_backward(gy.data(), sx.in(), wop.in(), g, dx, dw, prec);
                                  }
                                  if (in.size() > 2 && in[2].requires_grad())
                                    bias_grad(gy.data(), g, g.Cout, g.To, lay(g, g.Cout, g.To),

@@ -16,18 +16,18 @@ using tensor::gemm_serial;
 constexpr double kSmallGemmFlops = 4.0e6;
 
 // C[b] (M,N) = op(A[b]) op(B[b]) + beta C[b] for b < nb; stride_* = 0 shares a matrix.
-void batched_gemm(int64_t nb, bool ta, bool tb, int64_t M, int64_t N, int64_t K, const float* A,
-                  int64_t stride_a, const float* B, int64_t stride_b, float beta, float* C,
+void batched_gemm(int64_t nb, bool ta, bool tb, int64_t M, int64_t N, int64_t K, tensor::GemmIn A,
+                  int64_t stride_a, tensor::GemmIn B, int64_t stride_b, float beta, float* C,
                   int64_t stride_c, tensor::Precision prec) {
   const int64_t lda = ta ? M : K, ldb = tb ? K : N;
   if (2.0 * M * N * K < kSmallGemmFlops && nb > 1) {
     M2C_PARALLEL_FOR_IF(2.0 * M * N * K * nb >= kSmallGemmFlops)
     for (int64_t b = 0; b < nb; ++b)
-      gemm_serial(ta, tb, M, N, K, 1.f, A + b * stride_a, lda, B + b * stride_b, ldb, beta,
+      gemm_serial(ta, tb, M, N, K, 1.f, A.at(b * stride_a), lda, B.at(b * stride_b), ldb, beta,
                   C + b * stride_c, N, prec);
   } else {
     for (int64_t b = 0; b < nb; ++b)
-      gemm(ta, tb, M, N, K, 1.f, A + b * stride_a, lda, B + b * stride_b, ldb, beta,
+      gemm(ta, tb, M, N, K, 1.f, A.at(b * stride_a), lda, B.at(b * stride_b), ldb, beta,
            C + b * stride_c, N, prec);
   }
 }
@@ -58,34 +58,36 @@ Var matmul(const Var& a, const Var& b) {
   out_shape.push_back(M);
   out_shape.push_back(N);
   Tensor out = Tensor::empty(out_shape);
-  const Tensor ta = a.data(), tb = b.data();
   const tensor::Precision prec = precision();
+  // a and b feed only products (bf16 ones under bf16): saved as bf16 copies where that frees
+  // memory, which the forward reads too (the same bf16 values either way).
+  const SavedOperand oa = save_operand(a, prec), ob = save_operand(b, prec);
   if (shared_b) {
-    gemm(false, false, nb * M, N, K, 1.f, ta.data(), K, tb.data(), N, 0.f, out.data(), N, prec);
+    gemm(false, false, nb * M, N, K, 1.f, oa.in(), K, ob.in(), N, 0.f, out.data(), N, prec);
   } else {
-    batched_gemm(nb, false, false, M, N, K, ta.data(), M * K, tb.data(), K * N, 0.f, out.data(),
-                 M * N, prec);
+    batched_gemm(nb, false, false, M, N, K, oa.in(), M * K, ob.in(), K * N, 0.f, out.data(), M * N,
+                 prec);
   }
   return autograd::make_result(
       out, "matmul", {a, b},
-      [ta, tb, nb, M, N, K, shared_b, prec](const Tensor& g, std::span<const Var> in) {
+      [oa, ob, nb, M, N, K, shared_b, prec](const Tensor& g, std::span<const Var> in) {
         // dA (M,K) += g (M,N) @ B^T;  dB (K,N) += A^T @ g.
         if (in[0].requires_grad()) {
           float* ga = gptr(in[0]);
           if (shared_b) {
-            gemm(false, true, nb * M, K, N, 1.f, g.data(), N, tb.data(), N, 1.f, ga, K, prec);
+            gemm(false, true, nb * M, K, N, 1.f, g.data(), N, ob.in(), N, 1.f, ga, K, prec);
           } else {
-            batched_gemm(nb, false, true, M, K, N, g.data(), M * N, tb.data(), K * N, 1.f, ga,
-                         M * K, prec);
+            batched_gemm(nb, false, true, M, K, N, g.data(), M * N, ob.in(), K * N, 1.f, ga, M * K,
+                         prec);
           }
         }
         if (in[1].requires_grad()) {
           float* gb = gptr(in[1]);
           if (shared_b) {
-            gemm(true, false, K, N, nb * M, 1.f, ta.data(), K, g.data(), N, 1.f, gb, N, prec);
+            gemm(true, false, K, N, nb * M, 1.f, oa.in(), K, g.data(), N, 1.f, gb, N, prec);
           } else {
-            batched_gemm(nb, true, false, K, N, M, ta.data(), M * K, g.data(), M * N, 1.f, gb,
-                         K * N, prec);
+            batched_gemm(nb, true, false, K, N, M, oa.in(), M * K, g.data(), M * N, 1.f, gb, K * N,
+                         prec);
           }
         }
       });
@@ -106,7 +108,7 @@ Var linear(const Var& x, const Var& w, const Var& b) {
   Shape out_shape = sx;
   out_shape[out_shape.size() - 1] = out_f;
   Tensor out = Tensor::empty(out_shape);
-  const Tensor tx = x.data(), tw = w.data();
+  const Tensor tw = w.data();
   // out (R, out) = x (R, in) @ W^T (in, out) [+ b].
   if (has_b) {
     const float* bp = b.data().data();
@@ -117,18 +119,20 @@ Var linear(const Var& x, const Var& w, const Var& b) {
   }
   const tensor::Precision prec = precision();
   const WeightOperand wop = weight_operand(tw, prec);
-  gemm(false, true, R, out_f, in_f, 1.f, tx.data(), in_f, wop.in(), in_f, has_b ? 1.f : 0.f,
+  // x feeds only products (the weight gradient's in the backward): see matmul.
+  const SavedOperand ox = save_operand(x, prec);
+  gemm(false, true, R, out_f, in_f, 1.f, ox.in(), in_f, wop.in(), in_f, has_b ? 1.f : 0.f,
        out.data(), out_f, prec);
   std::vector<Var> inputs{x, w};
   if (has_b) inputs.push_back(b);
   return autograd::make_result(
       out, "linear", std::move(inputs),
-      [tx, tw, wop, R, in_f, out_f, has_b, prec](const Tensor& g, std::span<const Var> in) {
+      [ox, tw, wop, R, in_f, out_f, has_b, prec](const Tensor& g, std::span<const Var> in) {
         if (in[0].requires_grad())  // dx (R,in) += g (R,out) @ W (out,in)
           gemm(false, false, R, in_f, out_f, 1.f, g.data(), out_f, wop.in(), in_f, 1.f,
                gptr(in[0]), in_f, prec);
         if (in[1].requires_grad())  // dW (out,in) += g^T (out,R) @ x (R,in)
-          gemm(true, false, out_f, in_f, R, 1.f, g.data(), out_f, tx.data(), in_f, 1.f, gptr(in[1]),
+          gemm(true, false, out_f, in_f, R, 1.f, g.data(), out_f, ox.in(), in_f, 1.f, gptr(in[1]),
                in_f, prec);
         if (has_b && in[2].requires_grad()) {  // db (out) += column sums of g
           float* gb = gptr(in[2]);

@@ -3,10 +3,12 @@
 #pragma once
 
 #include <cstdint>
+#include <cstring>
 #include <memory>
 #include <vector>
 
 #include "m2c/autograd/var.h"
+#include "m2c/ops/ops.h"
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
 #include "m2c/tensor/gemm.h"
@@ -44,6 +46,41 @@ struct WeightOperand {
   tensor::GemmIn in() const { return h ? tensor::GemmIn(h->data()) : tensor::GemmIn(f32); }
 };
 WeightOperand weight_operand(const Tensor& w, tensor::Precision p);
+
+// Whether ops at precision p keep bf16 copies of their saved GEMM operands (ops::saved_bf16()).
+bool saved_bf16_active(tensor::Precision p);
+
+// An input a backward keeps for its bf16 products only (see ops::saved_bf16()): the fp32 tensor,
+// or its bf16 copy (two values per float of storage, same layout), shared by the ops that
+// consume the same value.
+struct SavedOperand {
+  Tensor f32;                      // undefined when h is set
+  std::shared_ptr<const Tensor> h;
+  tensor::GemmIn in() const {
+    return h ? tensor::GemmIn(reinterpret_cast<const uint16_t*>(h->data())) : tensor::GemmIn(f32.data());
+  }
+};
+// x's saved form for an op running at precision p.
+SavedOperand save_operand(const Var& x, tensor::Precision p);
+// This thread's ops::saved_bf16_stats(), to count in.
+ops::SavedBf16Stats& saved_bf16_counts();
+
+// Element i of a GEMM operand's storage as fp32 (bf16 widens exactly).
+inline float widen(float v) { return v; }
+inline float widen(uint16_t h) {
+  const uint32_t u = static_cast<uint32_t>(h) << 16;
+  float v;
+  std::memcpy(&v, &u, sizeof v);
+  return v;
+}
+// Calls f with x's typed pointer (const float* or const uint16_t*).
+template <class F>
+void with_operand(tensor::GemmIn x, F&& f) {
+  if (x.bf16)
+    f(x.bf16);
+  else
+    f(x.f32);
+}
 
 // Grad pointer of v, zero-filled on first touch.
 inline float* gptr(const Var& v) { return autograd::grad_ref(v).data(); }

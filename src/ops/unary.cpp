@@ -106,10 +106,48 @@ Var sigmoid(const Var& a) {
       a, "sigmoid", Saves::kOutput, [](float x) { return 1.f / (1.f + std::exp(-x)); },
       [](float y) { return y * (1.f - y); });
 }
+namespace {
+
+// y = relu(x) and bits (64 per word) of y > 0, in one pass: word w covers elements [64 w, 64 w + 64).
+void relu_forward_bits(const float* x, int64_t n, float* y, uint64_t* bits) {
+  const int64_t nw = (n + 63) / 64;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t w = 0; w < nw; ++w) {
+    const int64_t i0 = 64 * w, len = std::min<int64_t>(64, n - i0);
+    uint64_t word = 0;
+    for (int64_t i = 0; i < len; ++i) {
+      const float v = x[i0 + i];
+      y[i0 + i] = v > 0.f ? v : 0.f;
+      word |= static_cast<uint64_t>(v > 0.f) << i;
+    }
+    bits[w] = word;
+  }
+}
+
+// gx += g where the bit is set, else g * 0: the same bits as the derivative from y.
+void relu_backward_bits(const float* g, const uint64_t* bits, int64_t n, float* gx) {
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t i = 0; i < n; ++i) gx[i] += g[i] * ((bits[i >> 6] >> (i & 63)) & 1 ? 1.f : 0.f);
+}
+
+}  // namespace
+
+// The derivative is y > 0 (exactly when x > 0). Under saved_bf16() the next op (a conv in the
+// VQ-VAEs' residual blocks) keeps a bf16 copy of y only if nothing else holds y, so relu then
+// keeps the bits of y > 0 instead of y: 1 bit per element instead of 32.
 Var relu(const Var& a) {
-  return unary(
-      a, "relu", Saves::kOutput, [](float x) { return x > 0.f ? x : 0.f; },
-      [](float y) { return y > 0.f ? 1.f : 0.f; });  // y > 0 exactly when x > 0
+  auto f = [](float x) { return x > 0.f ? x : 0.f; };
+  auto d = [](float y) { return y > 0.f ? 1.f : 0.f; };
+  if (!saved_bf16_active(precision()) || !autograd::grad_enabled() || !a.requires_grad())
+    return unary(a, "relu", Saves::kOutput, f, d);
+  const int64_t n = a.numel();
+  Tensor y = Tensor::empty(a.shape());
+  Tensor bits = Tensor::empty(Shape{2 * ((n + 63) / 64)});  // 64-bit words, two floats each
+  relu_forward_bits(a.data().data(), n, y.data(), reinterpret_cast<uint64_t*>(bits.data()));
+  ++detail::saved_bf16_counts().relu_masks;
+  return autograd::make_result(y, "relu", {a}, [bits, n](const Tensor& g, std::span<const Var> in) {
+    relu_backward_bits(g.data(), reinterpret_cast<const uint64_t*>(bits.data()), n, gptr(in[0]));
+  });
 }
 #if M2C_GELU_MVEC
 namespace {

@@ -416,6 +416,15 @@ struct RowIm2col {  // one (channel, tap) row of an im2col matrix: x shifted, va
   void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
 };
 
+struct RowIm2colU16 {  // the same over bf16-stored activations, widened exactly
+  const uint16_t* p;
+  const uint8_t* bits;
+  M2C_BF16_TARGET __m512 load(int64_t c, __mmask16 m) const {
+    return RowU16{p}.load(c, m & __mmask16(bits_at(bits, c)));
+  }
+  void prefetch(int64_t c, int64_t n) const { prefetch_row(p, c, n); }
+};
+
 // The operands, row by row: a stored matrix (row r at x + r ld), or the im2col matrix (row r =
 // channel r / K shifted by tap r % K).
 template <class T, class Row>
@@ -426,14 +435,18 @@ struct SrcMat {
 };
 using SrcF32 = SrcMat<float, RowF32>;
 using SrcU16 = SrcMat<uint16_t, RowU16>;
-struct SrcIm2col {
+template <class T, class Row>
+struct SrcIm2colOf {
+  const T* x;  // im->x or im->x16
   const Im2colOperand* im;
   const Im2colBits* ib;
-  RowIm2col row(int64_t r) const {
+  Row row(int64_t r) const {
     const int64_t c = r / im->K, k = r % im->K;
-    return {im->x + c * im->ldx + k * im->d - im->p, ib->tap(k)};
+    return {x + c * im->ldx + k * im->d - im->p, ib->tap(k)};
   }
 };
+using SrcIm2col = SrcIm2colOf<float, RowIm2col>;
+using SrcIm2colU16 = SrcIm2colOf<uint16_t, RowIm2colU16>;
 
 // 32 values (two vectors lo, hi) rounded to bf16: 16 words, word i = (value 2i, value 2i + 1).
 M2C_BF16_TARGET inline __m512 to_pairs(__m512 lo, __m512 hi) {
@@ -441,6 +454,17 @@ M2C_BF16_TARGET inline __m512 to_pairs(__m512 lo, __m512 hi) {
 }
 
 inline int clamp_lanes(int64_t n) { return static_cast<int>(std::clamp<int64_t>(n, 0, 32)); }
+
+// to_bf16_as_packed with the packers' own instruction, 32 values at a time.
+M2C_BF16_TARGET void to_bf16_packed_avx(const float* x, uint16_t* out, int64_t n) {
+  for (int64_t i = 0; i < n; i += 32) {
+    const int left = clamp_lanes(n - i);
+    const __m512 lo = _mm512_maskz_loadu_ps(lane_mask(left), x + i);
+    const __m512 hi = _mm512_maskz_loadu_ps(lane_mask(left - 16), x + i + 16);
+    const __m512i v = (__m512i)_mm512_cvtne2ps_pbh(hi, lo);
+    _mm512_mask_storeu_epi16(out + i, left >= 32 ? ~__mmask32(0) : (__mmask32(1) << left) - 1, v);
+  }
+}
 
 // Rows r0 .. r0 + rows (<= 16) of s, whose stored rows run along k, transposed into pair words:
 // dst[p dstride + i] = (s(r0 + i, k0 + 2p), s(r0 + i, k0 + 2p + 1)) for p < kcp, i < rows; zero
@@ -718,8 +742,10 @@ void pack_b_bf16(const GemmJob& j, int64_t j0, int64_t nc, int64_t p0, int64_t k
                      static_cast<int>(std::clamp<int64_t>(nc - jr - 16 * h, 0, 16)), k0, ke, kcp,
                      Bp + jr / kNr * pstride + 16 * h, kNr, 16);
   };
-  if (j.im)
-    pack(SrcIm2col{j.im, j.im_bits});
+  if (j.im && j.im->x16)
+    pack(SrcIm2colU16{j.im->x16, j.im, j.im_bits});
+  else if (j.im)
+    pack(SrcIm2col{j.im->x, j.im, j.im_bits});
   else
     with_src(j.B, j.B16, j.ldb, pack);
 }
@@ -1052,6 +1078,31 @@ void to_bf16(const float* x, uint16_t* out, int64_t n) {
   for (int64_t i = 0; i < n; ++i) out[i] = to_bf16(x[i]);
 }
 
+void to_bf16_as_packed(const float* x, uint16_t* out, int64_t n) {
+  // Blocks of a fixed size (a multiple of 32) in parallel: each writes its own outputs.
+  constexpr int64_t kBlock = int64_t{1} << 14;
+  const int64_t nb = (n + kBlock - 1) / kBlock;
+#if M2C_GEMM_PACKED
+  const bool avx = bf16_gemm_available();
+#endif
+  M2C_PARALLEL_FOR_IF(n >= 4 * kBlock)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t i0 = b * kBlock, len = std::min(kBlock, n - i0);
+#if M2C_GEMM_PACKED
+    if (avx) {
+      to_bf16_packed_avx(x + i0, out + i0, len);
+      continue;
+    }
+#endif
+    for (int64_t i = i0; i < i0 + len; ++i) {
+      uint32_t u;
+      std::memcpy(&u, &x[i], sizeof u);
+      // Zero and denormal inputs (exponent field 0) give the zero of their sign.
+      out[i] = (u & 0x7f800000u) == 0 ? static_cast<uint16_t>((u >> 16) & 0x8000u) : to_bf16(x[i]);
+    }
+  }
+}
+
 void from_bf16(const uint16_t* h, float* out, int64_t n) {
   for (int64_t i = 0; i < n; ++i) out[i] = from_bf16(h[i]);
 }
@@ -1079,27 +1130,37 @@ void gemm_serial(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
 void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, GemmIn A, int64_t lda,
                  const Im2colOperand& col, float beta, float* C, int64_t ldc, Precision prec) {
   const int64_t rows = trans_b ? N : Kd, L = trans_b ? Kd : N;  // col is (rows, L)
-  M2C_CHECK(col.x != nullptr && col.T >= 1 && col.K >= 1 && col.d >= 1 && col.p >= 0 &&
-                rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,
+  M2C_CHECK((col.x != nullptr) != (col.x16 != nullptr) && col.T >= 1 && col.K >= 1 && col.d >= 1 &&
+                col.p >= 0 && rows % col.K == 0 && L % col.T == 0 && col.ldx >= L,
             "gemm_im2col: bad operand (T=", col.T, " K=", col.K, " ldx=", col.ldx, ") for ", rows,
             " x ", L);
   check_args(false, trans_b, M, N, Kd, lda, trans_b ? Kd : N, ldc);
   if (M == 0 || N == 0) return;
   const GemmIn none(static_cast<const float*>(nullptr));
-  check_in(A, col.x, Kd);
   const bool bf16 = run_bf16(prec);
+  // The fp32 paths read fp32 activations: bf16-stored ones widened (exactly) first. Their
+  // extent: (channels - 1) ldx + L values.
+  Im2colOperand im = col;
+  std::vector<float> wx;
+  if (!bf16 && col.x16 != nullptr) {
+    const int64_t n = (rows / col.K - 1) * col.ldx + L;
+    wx.resize(static_cast<size_t>(n));
+    from_bf16(col.x16, wx.data(), n);
+    im.x = wx.data();
+    im.x16 = nullptr;
+  }
+  check_in(A, im.x ? GemmIn(im.x) : GemmIn(im.x16), Kd);
 #if M2C_GEMM_PACKED
   std::vector<float> wa;
   if (!bf16) A = fp32_view(A, M, Kd, lda, wa);
   packed_gemm(packed_in_parallel(2.0 * M * N * Kd), bf16, false, trans_b, M, N, Kd, alpha, A, lda,
-              none, 0, beta, C, ldc, &col);
+              none, 0, beta, C, ldc, &im);
 #else
-  (void)bf16;
   (void)none;
   std::vector<float> m(static_cast<size_t>(rows * L));
   for (int64_t r = 0; r < rows; ++r) {
-    const int64_t base = r % col.K * col.d - col.p;
-    const float* src = col.x + r / col.K * col.ldx;
+    const int64_t base = r % im.K * im.d - im.p;
+    const float* src = im.x + r / im.K * im.ldx;
     for (int64_t l = 0; l < L; ++l) {
       const int64_t t = l % col.T + base;
       m[r * L + l] = t >= 0 && t < col.T ? src[l + base] : 0.f;

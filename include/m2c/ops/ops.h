@@ -101,6 +101,34 @@ class Bf16WeightCache {
   int64_t conversions_ = 0, bytes_ = 0;
 };
 
+// Saved activations in bf16: while precision() is bf16 (and the bf16 kernel runs here), an op
+// whose backward uses a saved input only as an operand of its bf16 products keeps a bf16 copy
+// of it, rounded as the kernel's packer rounds (tensor::to_bf16_as_packed), instead of the fp32
+// tensor: linear's x, matmul's a and b, attention's q, k and v (its softmax weights stay fp32),
+// conv1d's and conv_transpose1d's x. The products see the same bf16 values either way, so values
+// and gradients are bit-identical with copies or without. A copy is made only where it frees
+// memory: for an op result whose buffer nothing else holds yet (its fp32 buffer is then freed
+// when the caller drops it); a leaf, or a tensor another closure saved, keeps its fp32 tensor.
+// Ops consuming the same value share one copy. relu then keeps a bit per element (y > 0)
+// instead of its output. On by default; thread-local, like precision().
+bool saved_bf16();
+class SavedBf16Scope {  // sets saved_bf16() on this thread for its lifetime (nestable)
+ public:
+  explicit SavedBf16Scope(bool on);
+  ~SavedBf16Scope();
+  SavedBf16Scope(const SavedBf16Scope&) = delete;
+  SavedBf16Scope& operator=(const SavedBf16Scope&) = delete;
+
+ private:
+  bool prev_;
+};
+// Counts on this thread since it started (for tests and diagnostics): bf16 copies made, their
+// bytes, and relu bit masks kept.
+struct SavedBf16Stats {
+  int64_t copies = 0, bytes = 0, relu_masks = 0;
+};
+SavedBf16Stats saved_bf16_stats();
+
 // ---- matmul (matmul.cpp) ----
 // a (M,K) @ b (K,N) -> (M,N). Batched: a (B...,M,K) @ b (B...,K,N) -> (B...,M,N) with equal
 // batch dims, or b 2-D (K,N) shared by every batch row of a (then a is flattened to (B*M,K)).

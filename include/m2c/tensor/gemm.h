@@ -32,6 +32,12 @@ uint16_t to_bf16(float x);
 float from_bf16(uint16_t h);
 void to_bf16(const float* x, uint16_t* out, int64_t n);
 void from_bf16(const uint16_t* h, float* out, int64_t n);
+// fp32 -> bf16 exactly as the bf16 kernel rounds an fp32 operand while packing it: to_bf16,
+// except that denormal inputs (below 2^-126 in magnitude) become a zero of their sign, as
+// vcvtne2ps2bf16 flushes them. So a bf16 copy made with it, as a bf16-stored operand, gives the
+// same bits as the fp32 values it came from (to_bf16 would not: it rounds 0x007fffff up to
+// 2^-126, which the packer makes 0). Runs that instruction where bf16_gemm_available().
+void to_bf16_as_packed(const float* x, uint16_t* out, int64_t n);
 
 // The packed kernel's longest inner chunk, in k, for a product of precision prec on this
 // machine: an element's sum is a chain of fp32 partial sums of <= this many products each, one
@@ -46,6 +52,7 @@ struct GemmIn {
   const uint16_t* bf16 = nullptr;
   GemmIn(const float* p) : f32(p) {}      // NOLINT: implicit, so float call sites read as before
   GemmIn(const uint16_t* p) : bf16(p) {}  // NOLINT
+  GemmIn at(int64_t offset) const { return bf16 ? GemmIn(bf16 + offset) : GemmIn(f32 + offset); }
 };
 
 // requires: M, N, K >= 0; lda >= (trans_a ? M : K); ldb >= (trans_b ? K : N); ldc >= N.
@@ -68,6 +75,7 @@ struct Im2colOperand {
   int64_t T;    // frames per sample
   int64_t K;    // taps
   int d, p;     // dilation, padding
+  const uint16_t* x16 = nullptr;  // x stored as bf16 instead (then x is null)
 };
 
 // C (M, N) = alpha A op(col) + beta C, A (M, Kd) row-major. trans_b false: op(col) = col, Kd =
