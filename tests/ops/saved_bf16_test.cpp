@@ -185,8 +185,8 @@ TEST(SavedBf16, ReluMaskBitIdentical) {
   if (!tensor::bf16_gemm_available()) GTEST_SKIP() << "no AVX512_BF16 on this CPU";
   Conv1dParams cnt{1, 1, 1};
   cnt.layout = ConvLayout::kCNT;
-  auto s = expect_identical(
-      "relu_conv", [cnt](In x) { return conv1d(relu(x[0]), x[1], x[2], cnt); }, {{16, 5, 70}, {16, 16, 3}, {16}});
+  auto s = expect_identical("relu_conv", [cnt](In x) { return conv1d(relu(x[0]), x[1], x[2], cnt); },
+                            {{16, 5, 70}, {16, 16, 3}, {16}});
   EXPECT_EQ(s.relu_masks, 1);
   EXPECT_EQ(s.copies, 1);
   // Lengths around the 64-bit words.
