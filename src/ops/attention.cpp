@@ -2,8 +2,9 @@
 // weights, plus the mask builders (boolean -> additive, the GPT's 3x3 tiled block-causal mask).
 // Heads are read in place from (B, T, C) with row stride C (no permute copies); each (batch,
 // head) pair is one task of serial GEMMs, run in parallel (disjoint outputs). The softmax weights
-// P are saved in fp32, q, k and v as bf16 copies under ops::saved_bf16() (they feed only
-// products); dropout masks are regenerated from the counter-based key.
+// P are saved in fp32 (under ops::saved_bf16() they are recomputed in the backward instead, and
+// q, k and v kept as bf16 copies: they feed only products); dropout masks are regenerated from
+// the counter-based key.
 #include <cmath>
 #include <limits>
 
@@ -38,64 +39,77 @@ void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
   apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, false);
 }
 
-// y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights.
+// S (Tq, Tk) = softmax(scale q_bh k_bh^T + mask_b), the weights of task bh (a row whose entries
+// are all -inf gets zeros). The backward may call it again for the same bits.
+void softmax_weights(tensor::GemmIn q, tensor::GemmIn k, const float* mask, const AttnGeom& g, int64_t bh,
+                     float* S) {
+  const int64_t b = bh / g.H, h = bh % g.H, TT = g.Tq * g.Tk;
+  gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, q.at(b * g.Tq * g.C + h * g.D), g.C,
+              k.at(b * g.Tk * g.C + h * g.D), g.C, 0.f, S, g.Tk, g.prec);
+  const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
+  for (int64_t i = 0; i < g.Tq; ++i) {
+    float* row = S + i * g.Tk;
+    if (mk)
+      for (int64_t j = 0; j < g.Tk; ++j) row[j] += mk[i * g.Tk + j];
+    float m = -std::numeric_limits<float>::infinity();
+    for (int64_t j = 0; j < g.Tk; ++j) m = std::max(m, row[j]);
+    if (m == -std::numeric_limits<float>::infinity()) {
+      for (int64_t j = 0; j < g.Tk; ++j) row[j] = 0.f;
+      continue;
+    }
+    float s = 0.f;
+    for (int64_t j = 0; j < g.Tk; ++j) {
+      row[j] = std::exp(row[j] - m);
+      s += row[j];
+    }
+    const float inv = 1.f / s;
+    for (int64_t j = 0; j < g.Tk; ++j) row[j] *= inv;
+  }
+}
+
+// y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights,
+// or null: not kept (the backward recomputes them).
 void attention_forward(tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v, const float* mask,
                        const AttnGeom& g, float* P, float* y) {
   const int64_t TT = g.Tq * g.Tk;
   const int nt = std::max(1, num_threads());
-  Tensor scratch = Tensor::empty(Shape{nt, g.p > 0.f ? TT : 1});
+  const int64_t per_thread = (g.p > 0.f ? TT : 0) + (P ? 0 : TT);
+  Tensor scratch = Tensor::empty(Shape{nt, std::max<int64_t>(1, per_thread)});
   M2C_PARALLEL_FOR_IF(4.0 * g.B * g.H * TT * g.D >= 4.0e6)
   for (int64_t bh = 0; bh < g.B * g.H; ++bh) {
     const int64_t b = bh / g.H, h = bh % g.H;
-    const tensor::GemmIn qb = q.at(b * g.Tq * g.C + h * g.D);
-    const tensor::GemmIn kb = k.at(b * g.Tk * g.C + h * g.D);
-    const tensor::GemmIn vb = v.at(b * g.Tk * g.C + h * g.D);
-    float* S = P + bh * TT;
-    gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, qb, g.C, kb, g.C, 0.f, S, g.Tk, g.prec);
-    const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
-    for (int64_t i = 0; i < g.Tq; ++i) {
-      float* row = S + i * g.Tk;
-      if (mk)
-        for (int64_t j = 0; j < g.Tk; ++j) row[j] += mk[i * g.Tk + j];
-      float m = -std::numeric_limits<float>::infinity();
-      for (int64_t j = 0; j < g.Tk; ++j) m = std::max(m, row[j]);
-      if (m == -std::numeric_limits<float>::infinity()) {
-        for (int64_t j = 0; j < g.Tk; ++j) row[j] = 0.f;
-        continue;
-      }
-      float s = 0.f;
-      for (int64_t j = 0; j < g.Tk; ++j) {
-        row[j] = std::exp(row[j] - m);
-        s += row[j];
-      }
-      const float inv = 1.f / s;
-      for (int64_t j = 0; j < g.Tk; ++j) row[j] *= inv;
-    }
+    float* own = scratch.data() + thread_index() * per_thread;
+    float* S = P ? P + bh * TT : own;
+    softmax_weights(q, k, mask, g, bh, S);
     const float* W = S;
     if (g.p > 0.f) {
-      float* Pd = scratch.data() + thread_index() * TT;
+      float* Pd = own + (P ? 0 : TT);
       dropped_weights(S, g, bh, Pd);
       W = Pd;
     }
-    gemm_serial(false, false, g.Tq, g.D, g.Tk, 1.f, W, g.Tk, vb, g.C, 0.f,
+    gemm_serial(false, false, g.Tq, g.D, g.Tk, 1.f, W, g.Tk, v.at(b * g.Tk * g.C + h * g.D), g.C, 0.f,
                 y + b * g.Tq * g.C + h * g.D, g.C, g.prec);
   }
 }
 
-// dq, dk, dv (+=) from dy (B, Tq, C); any of them may be null.
+// dq, dk, dv (+=) from dy (B, Tq, C); any of them may be null. P null: the weights recomputed
+// from q, k and mask.
 void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v,
-                        const float* P, const AttnGeom& g, float* dq, float* dk, float* dv) {
+                        const float* mask, const float* P, const AttnGeom& g, float* dq, float* dk,
+                        float* dv) {
   const int64_t TT = g.Tq * g.Tk;
   const int nt = std::max(1, num_threads());
-  Tensor scratch = Tensor::empty(Shape{nt, 2 * TT});
+  const int64_t per_thread = (P ? 2 : 3) * TT;
+  Tensor scratch = Tensor::empty(Shape{nt, per_thread});
   const float sc = drop_scale(g);
   M2C_PARALLEL_FOR_IF(4.0 * g.B * g.H * TT * g.D >= 4.0e6)
   for (int64_t bh = 0; bh < g.B * g.H; ++bh) {
     const int64_t b = bh / g.H, h = bh % g.H;
     const int64_t qo = b * g.Tq * g.C + h * g.D, ko = b * g.Tk * g.C + h * g.D;
-    const float* Pb = P + bh * TT;
-    float* dS = scratch.data() + thread_index() * 2 * TT;
+    float* dS = scratch.data() + thread_index() * per_thread;
     float* Pd = dS + TT;
+    const float* Pb = P ? P + bh * TT : dS + 2 * TT;
+    if (!P) softmax_weights(q, k, mask, g, bh, dS + 2 * TT);
     const float* W = Pb;
     if (g.p > 0.f) {
       dropped_weights(Pb, g, bh, Pd);
@@ -155,16 +169,20 @@ Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, Atte
   }
   const SavedOperand sq = save_operand(q, g.prec), sk = save_operand(k, g.prec),
                      sv = save_operand(v, g.prec);
-  Tensor P = Tensor::empty(Shape{g.B, g.H, g.Tq, g.Tk});
+  // Under saved_bf16() the weights P (fp32, B H Tq Tk) are not kept but recomputed in the
+  // backward from the saved q, k and the mask: the same product of the same values, so the same
+  // bits, for one more QK^T per head.
+  Tensor P = saved_bf16_active(g.prec) ? Tensor() : Tensor::empty(Shape{g.B, g.H, g.Tq, g.Tk});
   Tensor y = Tensor::empty(q.shape());
   attention_forward(sq.in(), sk.in(), sv.in(), mask.defined() ? mask.data() : nullptr, g, P.data(),
                     y.data());
   return autograd::make_result(
-      y, "attention", {q, k, v}, [sq, sk, sv, P, g](const Tensor& gy, std::span<const Var> in) {
+      y, "attention", {q, k, v}, [sq, sk, sv, P, mask, g](const Tensor& gy, std::span<const Var> in) {
         float* dq = in[0].requires_grad() ? gptr(in[0]) : nullptr;
         float* dk = in[1].requires_grad() ? gptr(in[1]) : nullptr;
         float* dv = in[2].requires_grad() ? gptr(in[2]) : nullptr;
-        attention_backward(gy.data(), sq.in(), sk.in(), sv.in(), P.data(), g, dq, dk, dv);
+        attention_backward(gy.data(), sq.in(), sk.in(), sv.in(), mask.defined() ? mask.data() : nullptr,
+                           P.data(), g, dq, dk, dv);
       });
 }
 
