@@ -49,7 +49,8 @@ TransformerBlock::TransformerBlock(const TransformerBlockConfig& c, Rng& rng)
 
 Var TransformerBlock::forward(const Var& x, const Tensor& mask, const ForwardCtx& ctx) const {
   const Var h = ops::add(x, attn.forward(ln1.forward(x), mask, ctx));
-  const Var m = mlp_drop.forward(mlp2.forward(ops::gelu(mlp0.forward(ln2.forward(h)))), ctx);
+  const Var a = ops::linear_gelu(ln2.forward(h), mlp0.weight, mlp0.bias);  // gelu(mlp0(.))
+  const Var m = mlp_drop.forward(mlp2.forward(a), ctx);
   return ops::add(h, m);
 }
 

@@ -15,6 +15,17 @@ using tensor::gemm_serial;
 
 constexpr double kSmallGemmFlops = 4.0e6;
 
+// out (R, out_f) = x (R, in_f) @ W^T [+ b] (linear's forward, and linear_gelu's recomputation).
+void linear_forward(tensor::GemmIn x, const WeightOperand& w, const float* b, int64_t R, int64_t in_f,
+                    int64_t out_f, float* out, tensor::Precision prec) {
+  if (b) {
+    M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
+    for (int64_t r = 0; r < R; ++r)
+      for (int64_t j = 0; j < out_f; ++j) out[r * out_f + j] = b[j];
+  }
+  gemm(false, true, R, out_f, in_f, 1.f, x, in_f, w.in(), in_f, b ? 1.f : 0.f, out, out_f, prec);
+}
+
 // C[b] (M,N) = op(A[b]) op(B[b]) + beta C[b] for b < nb; stride_* = 0 shares a matrix.
 void batched_gemm(int64_t nb, bool ta, bool tb, int64_t M, int64_t N, int64_t K, tensor::GemmIn A,
                   int64_t stride_a, tensor::GemmIn B, int64_t stride_b, float beta, float* C,
@@ -109,20 +120,11 @@ Var linear(const Var& x, const Var& w, const Var& b) {
   out_shape[out_shape.size() - 1] = out_f;
   Tensor out = Tensor::empty(out_shape);
   const Tensor tw = w.data();
-  // out (R, out) = x (R, in) @ W^T (in, out) [+ b].
-  if (has_b) {
-    const float* bp = b.data().data();
-    float* o = out.data();
-    M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
-    for (int64_t r = 0; r < R; ++r)
-      for (int64_t j = 0; j < out_f; ++j) o[r * out_f + j] = bp[j];
-  }
   const tensor::Precision prec = precision();
   const WeightOperand wop = weight_operand(tw, prec);
   // x feeds only products (the weight gradient's in the backward): see matmul.
   const SavedOperand ox = save_operand(x, prec);
-  gemm(false, true, R, out_f, in_f, 1.f, ox.in(), in_f, wop.in(), in_f, has_b ? 1.f : 0.f,
-       out.data(), out_f, prec);
+  linear_forward(ox.in(), wop, has_b ? b.data().data() : nullptr, R, in_f, out_f, out.data(), prec);
   std::vector<Var> inputs{x, w};
   if (has_b) inputs.push_back(b);
   return autograd::make_result(
@@ -146,6 +148,25 @@ Var linear(const Var& x, const Var& w, const Var& b) {
               for (int64_t j = j0; j < j1; ++j) gb[j] += gp[r * out_f + j];
           }
         }
+      });
+}
+
+Var linear_gelu(const Var& x, const Var& w, const Var& b) {
+  const tensor::Precision prec = precision();
+  if (!saved_bf16_active(prec) || !autograd::grad_enabled()) return gelu(linear(x, w, b));
+  Var z = linear(x, w, b);
+  // What linear kept (the same bf16 copy of x, the cached weight) and the bias: z's recipe.
+  const SavedOperand ox = save_operand(x, prec);
+  const Tensor tw = w.data(), tb = b.defined() ? b.data() : Tensor();
+  const WeightOperand wop = weight_operand(tw, prec);
+  const int64_t in_f = w.dim(1), out_f = w.dim(0), R = in_f ? x.numel() / in_f : 0;
+  Tensor y = Tensor::empty(z.shape());
+  gelu_forward(z.data().data(), y.data(), y.numel());
+  return autograd::make_result(
+      y, "gelu", {z}, [ox, tw, tb, wop, R, in_f, out_f, prec](const Tensor& g, std::span<const Var> in) {
+        Tensor zr = Tensor::empty(g.shape());
+        linear_forward(ox.in(), wop, tb.defined() ? tb.data() : nullptr, R, in_f, out_f, zr.data(), prec);
+        gelu_backward(g.data(), zr.data(), g.numel(), gptr(in[0]));
       });
 }
 

@@ -65,6 +65,10 @@ SavedOperand save_operand(const Var& x, tensor::Precision p);
 // This thread's ops::saved_bf16_stats(), to count in.
 ops::SavedBf16Stats& saved_bf16_counts();
 
+// GELU's kernels (unary.cpp), shared with linear_gelu: y (n) = gelu(x); gx (n) += g gelu'(x).
+void gelu_forward(const float* x, float* y, int64_t n);
+void gelu_backward(const float* g, const float* x, int64_t n, float* gx);
+
 // Element i of a GEMM operand's storage as fp32 (bf16 widens exactly).
 inline float widen(float v) { return v; }
 inline float widen(uint16_t h) {

@@ -194,26 +194,40 @@ void gelu_backward_mvec(const float* g, const float* x, int64_t n, float* gx) {
 
 }  // namespace
 
+void detail::gelu_forward(const float* x, float* y, int64_t n) { gelu_forward_mvec(x, y, n); }
+void detail::gelu_backward(const float* g, const float* x, int64_t n, float* gx) {
+  gelu_backward_mvec(g, x, n, gx);
+}
+#else
+namespace {
+
+float gelu_value(float x) { return 0.5f * x * (1.f + std::erf(x * kInvSqrt2)); }
+float gelu_derivative(float x) {
+  const float cdf = 0.5f * (1.f + std::erf(x * kInvSqrt2));
+  const float pdf = kInvSqrt2Pi * std::exp(-0.5f * x * x);
+  return cdf + x * pdf;
+}
+
+}  // namespace
+
+void detail::gelu_forward(const float* x, float* y, int64_t n) {
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t i = 0; i < n; ++i) y[i] = gelu_value(x[i]);
+}
+void detail::gelu_backward(const float* g, const float* x, int64_t n, float* gx) {
+  map_backward(g, x, n, gx, gelu_derivative);
+}
+#endif
+
 Var gelu(const Var& a) {
   M2C_CHECK(a.defined(), "gelu: undefined input");
   const Tensor x = a.data();
   Tensor y = Tensor::empty(x.shape());
-  gelu_forward_mvec(x.data(), y.data(), x.numel());
+  gelu_forward(x.data(), y.data(), x.numel());
   return autograd::make_result(y, "gelu", {a}, [x](const Tensor& g, std::span<const Var> in) {
-    gelu_backward_mvec(g.data(), x.data(), g.numel(), gptr(in[0]));
+    gelu_backward(g.data(), x.data(), g.numel(), gptr(in[0]));
   });
 }
-#else
-Var gelu(const Var& a) {
-  return unary(
-      a, "gelu", Saves::kInput, [](float x) { return 0.5f * x * (1.f + std::erf(x * kInvSqrt2)); },
-      [](float x) {
-        const float cdf = 0.5f * (1.f + std::erf(x * kInvSqrt2));
-        const float pdf = kInvSqrt2Pi * std::exp(-0.5f * x * x);
-        return cdf + x * pdf;
-      });
-}
-#endif
 Var sqrt(const Var& a) {
   return unary(
       a, "sqrt", Saves::kOutput, [](float x) { return std::sqrt(x); },

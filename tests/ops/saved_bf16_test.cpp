@@ -46,14 +46,14 @@ Tensor tricky(const Shape& s, uint64_t seed) {
   return t;
 }
 
-struct Run {
+struct RunResult {
   std::vector<std::vector<float>> v;  // value, then each input's gradient
   SavedBf16Stats delta;               // copies and masks made during the run
 };
 
 // f on the inputs, each passed through mul_scalar(., 1) so it arrives as an op result (leaves
 // keep their fp32 tensors); upstream gradient randn x 256, so the denormals' products are normal.
-Run run(const std::function<Var(In)>& f, const std::vector<Shape>& shapes, bool copies, bool cache) {
+RunResult run(const std::function<Var(In)>& f, const std::vector<Shape>& shapes, bool copies, bool cache) {
   const PrecisionScope scope(Precision::bf16);
   const SavedBf16Scope saved(copies);
   std::optional<Bf16WeightCache> wc;
@@ -70,7 +70,7 @@ Run run(const std::function<Var(In)>& f, const std::vector<Shape>& shapes, bool 
   Tensor g = tricky(y.shape(), 7);
   for (int64_t j = 0; j < g.numel(); ++j) g.data()[j] *= 256.f;
   y.backward(g);
-  Run r;
+  RunResult r;
   const SavedBf16Stats after = saved_bf16_stats();
   r.delta = {after.copies - before.copies, after.bytes - before.bytes, after.relu_masks - before.relu_masks};
   r.v.push_back(y.data().to_vector());
@@ -82,8 +82,8 @@ Run run(const std::function<Var(In)>& f, const std::vector<Shape>& shapes, bool 
 // Returns the "on" run's counts.
 SavedBf16Stats expect_identical(const std::string& what, const std::function<Var(In)>& f,
                                 const std::vector<Shape>& shapes) {
-  const Run off = run(f, shapes, false, false), on = run(f, shapes, true, false);
-  const Run cached = run(f, shapes, true, true);
+  const RunResult off = run(f, shapes, false, false), on = run(f, shapes, true, false);
+  const RunResult cached = run(f, shapes, true, true);
   EXPECT_EQ(off.delta.copies, 0) << what;
   EXPECT_EQ(off.delta.relu_masks, 0) << what;
   for (size_t i = 0; i < off.v.size(); ++i) {
@@ -130,6 +130,19 @@ TEST(SavedBf16, LinearAndMatmulBitIdentical) {
   const Tensor held = c.data();
   matmul(c, b);
   EXPECT_EQ(saved_bf16_stats().copies, before.copies);
+}
+
+// linear_gelu recomputes the linear's output in the backward: the same bits as gelu(linear).
+TEST(SavedBf16, LinearGeluBitIdentical) {
+  if (!tensor::bf16_gemm_available()) GTEST_SKIP() << "no AVX512_BF16 on this CPU";
+  const std::vector<Shape> shapes{{3, 29, 64}, {96, 64}, {96}};
+  expect_identical("linear_gelu", [](In x) { return linear_gelu(x[0], x[1], x[2]); }, shapes);
+  expect_identical("linear_gelu_no_bias", [](In x) { return linear_gelu(x[0], x[1], Var()); },
+                   {{40, 64}, {96, 64}});
+  const RunResult fused = run([](In x) { return linear_gelu(x[0], x[1], x[2]); }, shapes, true, true);
+  const RunResult plain = run([](In x) { return gelu(linear(x[0], x[1], x[2])); }, shapes, false, true);
+  for (size_t i = 0; i < fused.v.size(); ++i)
+    EXPECT_EQ(0, std::memcmp(fused.v[i].data(), plain.v[i].data(), 4 * fused.v[i].size())) << i;
 }
 
 TEST(SavedBf16, AttentionBitIdentical) {

@@ -135,6 +135,10 @@ SavedBf16Stats saved_bf16_stats();
 Var matmul(const Var& a, const Var& b);
 // x (..., in) @ W^T + b: W (out, in) in PyTorch's layout, b (out) or undefined -> (..., out).
 Var linear(const Var& x, const Var& w, const Var& b);
+// gelu(linear(x, w, b)), the same bits. Under saved_bf16() the backward recomputes the linear's
+// output (the same product of the same saved x and weight) for GELU's derivative instead of
+// keeping it in fp32: the widest activation of a transformer MLP (4 C per token) is not kept.
+Var linear_gelu(const Var& x, const Var& w, const Var& b);
 
 // ---- reductions (reduce.cpp) ----
 Var sum(const Var& a);   // total, 0-d
