@@ -110,7 +110,9 @@ class Bf16WeightCache {
 // memory: for an op result whose buffer nothing else holds yet (its fp32 buffer is then freed
 // when the caller drops it); a leaf, or a tensor another closure saved, keeps its fp32 tensor.
 // Ops consuming the same value share one copy. relu then keeps a bit per element (y > 0)
-// instead of its output. On by default; thread-local, like precision().
+// instead of its output, attention recomputes its softmax weights in the backward and
+// linear_gelu its GELU input (each the same computation on the same values: the same bits).
+// On by default; thread-local, like precision().
 bool saved_bf16();
 class SavedBf16Scope {  // sets saved_bf16() on this thread for its lifetime (nestable)
  public:
