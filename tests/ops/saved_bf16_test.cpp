@@ -7,6 +7,7 @@
 // any other way than the GEMM packer rounds would change the gradients.
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cstring>
 #include <functional>
 #include <optional>
@@ -19,12 +20,6 @@ namespace {
 
 using In = std::span<const Var>;
 using tensor::Precision;
-
-float from_bits(uint32_t u) {
-  float x;
-  std::memcpy(&x, &u, sizeof x);
-  return x;
-}
 
 // randn values: about 3 in 8 made exact ties (low half 0x8000); every element with a 0 index
 // along some axis (row 0, column 0, sample 0, channel 0, ...) a denormal of random sign that
@@ -41,7 +36,7 @@ Tensor tricky(const Shape& s, uint64_t seed) {
     for (int64_t r = i, d = s.size() - 1; d >= 0; r /= s[static_cast<int>(d)], --d)
       edge = edge || r % s[static_cast<int>(d)] == 0;
     if (edge) u = tiny[rng.randint(3)] | (rng.randint(2) ? 0x80000000u : 0u);
-    t.data()[i] = from_bits(u);
+    t.data()[i] = std::bit_cast<float>(u);
   }
   return t;
 }

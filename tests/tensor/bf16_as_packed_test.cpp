@@ -4,6 +4,7 @@
 // neither would truncation (ties).
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
 #include <cstring>
 #include <vector>
@@ -14,16 +15,6 @@
 namespace m2c::tensor {
 namespace {
 
-float from_bits(uint32_t u) {
-  float x;
-  std::memcpy(&x, &u, sizeof x);
-  return x;
-}
-uint32_t bits_of(float x) {
-  uint32_t u;
-  std::memcpy(&u, &x, sizeof u);
-  return u;
-}
 
 // The rule of vcvtne2ps2bf16 (Intel SDM, convert_fp32_to_bfloat16), written out independently:
 // zero and denormal -> the signed zero; NaN -> quieted; else add 0x7fff + lsb and truncate.
@@ -46,12 +37,12 @@ TEST(Bf16AsPacked, FollowsTheInstructionsRule) {
   std::vector<uint32_t> in = special_bits();
   for (uint64_t u = 0; u < (uint64_t{1} << 32); u += 65521) in.push_back(static_cast<uint32_t>(u));
   std::vector<float> x;
-  for (uint32_t u : in) x.push_back(from_bits(u));
+  for (uint32_t u : in) x.push_back(std::bit_cast<float>(u));
   std::vector<uint16_t> h(x.size());
   to_bf16_as_packed(x.data(), h.data(), static_cast<int64_t>(x.size()));
   for (size_t i = 0; i < x.size(); ++i) ASSERT_EQ(h[i], sdm_rule(in[i])) << std::hex << in[i];
   // Where it differs from to_bf16: below 2^-126 only.
-  EXPECT_EQ(to_bf16(from_bits(0x007fffffu)), 0x0080u);
+  EXPECT_EQ(to_bf16(std::bit_cast<float>(0x007fffffu)), 0x0080u);
   EXPECT_EQ(sdm_rule(0x007fffffu), 0x0000u);
   // Tails of every length (the vector loop's masks).
   for (int n = 1; n <= 70; ++n) {
@@ -69,14 +60,14 @@ TEST(Bf16AsPacked, EqualsWhatTheGemmPacks) {
   std::vector<uint32_t> in = special_bits();
   std::vector<float> x;
   for (uint32_t u : in)
-    if ((u & 0x7fffffffu) <= 0x7f800000u) x.push_back(from_bits(u));  // NaNs left out
+    if ((u & 0x7fffffffu) <= 0x7f800000u) x.push_back(std::bit_cast<float>(u));  // NaNs left out
   const float one = 1.f;
   const int64_t n = static_cast<int64_t>(x.size());
   std::vector<float> c(x.size());
   gemm(false, false, n, 1, 1, 1.f, x.data(), 1, &one, 1, 0.f, c.data(), 1, Precision::bf16);
   std::vector<uint16_t> h(x.size());
   to_bf16_as_packed(x.data(), h.data(), n);
-  for (int64_t i = 0; i < n; ++i) EXPECT_EQ(from_bf16(h[i]), c[i]) << std::hex << bits_of(x[i]);
+  for (int64_t i = 0; i < n; ++i) EXPECT_EQ(from_bf16(h[i]), c[i]) << std::hex << std::bit_cast<uint32_t>(x[i]);
 }
 
 // Random values with ties (low half 0x8000) and denormals mixed in.
@@ -85,11 +76,11 @@ std::vector<float> tricky(int64_t n, uint64_t seed) {
   const std::vector<uint32_t> sp = special_bits();
   std::vector<float> v(static_cast<size_t>(n));
   for (auto& e : v) {
-    uint32_t u = bits_of(static_cast<float>(rng.normal()));
+    uint32_t u = std::bit_cast<uint32_t>(static_cast<float>(rng.normal()));
     const uint64_t r = rng.randint(8);
     if (r < 3) u = (u & 0xffff0000u) | 0x8000u;
     if (r == 3) u = sp[rng.randint(10)];
-    e = from_bits(u);
+    e = std::bit_cast<float>(u);
   }
   return v;
 }
@@ -102,8 +93,8 @@ TEST(Bf16AsPacked, StoredCopyGivesTheFp32OperandsBits) {
   // A row of op(A) and a column of op(B) all denormals, met by a column / row of magnitude >= 1
   // (C[0, 1], C[1, 0]), so a denormal rounded up to 2^-126 would show.
   std::vector<float> a = tricky(M * K, 1), b = tricky(K * N, 2);
-  for (int64_t i = 0; i < M * K; ++i) a[i] = i / K == 0 ? from_bits(0x007fffffu) : i / K == 1 ? 4.f : a[i];
-  for (int64_t i = 0; i < K * N; ++i) b[i] = i % N == 0 ? from_bits(0x807f8000u) : i % N == 1 ? -8.f : b[i];
+  for (int64_t i = 0; i < M * K; ++i) a[i] = i / K == 0 ? std::bit_cast<float>(0x007fffffu) : i / K == 1 ? 4.f : a[i];
+  for (int64_t i = 0; i < K * N; ++i) b[i] = i % N == 0 ? std::bit_cast<float>(0x807f8000u) : i % N == 1 ? -8.f : b[i];
   auto run = [&](bool ta, bool tb, GemmIn A, GemmIn B) {
     std::vector<float> c(static_cast<size_t>(M * N));
     gemm(ta, tb, M, N, K, 1.f, A, ta ? M : K, B, tb ? K : N, 0.f, c.data(), N, Precision::bf16);
@@ -136,7 +127,7 @@ TEST(Bf16AsPacked, StoredCopyGivesTheFp32OperandsBits) {
   // The implicit im2col operand over bf16-stored activations: C channels of L frames.
   const int64_t C = 6, T = 20, L = 3 * T, Kt = 3, R = 9;
   std::vector<float> x = tricky(C * L, 3), w = tricky(R * C * Kt, 4), gy = tricky(R * L, 5);
-  for (int64_t l = 0; l < L; ++l) x[l] = from_bits(0x007fffffu);  // channel 0
+  for (int64_t l = 0; l < L; ++l) x[l] = std::bit_cast<float>(0x007fffffu);  // channel 0
   std::vector<uint16_t> x16(x.size());
   to_bf16_as_packed(x.data(), x16.data(), static_cast<int64_t>(x.size()));
   Im2colOperand im{x.data(), L, T, Kt, 2, 2};

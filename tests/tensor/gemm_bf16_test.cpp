@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -26,16 +27,6 @@
 namespace m2c::tensor {
 namespace {
 
-uint32_t bits(float x) {
-  uint32_t u;
-  std::memcpy(&u, &x, sizeof u);
-  return u;
-}
-float from_bits(uint32_t u) {
-  float x;
-  std::memcpy(&x, &u, sizeof x);
-  return x;
-}
 
 // The test's own fp32 -> bf16 rounding, by arithmetic rather than the library's bit trick: x is
 // scaled so that bf16's last significand bit (8 significant bits; spacing 2^-133 below 2^-126)
@@ -115,14 +106,14 @@ TEST(Bf16Convert, RoundToNearestEvenEdgeCases) {
       {0x00800000, 0x0080},  // 2^-126
   };
   for (const auto& [in, want] : cases) {
-    EXPECT_EQ(to_bf16(from_bits(in)), want) << std::hex << in;
-    EXPECT_EQ(bits(ref_bf16(from_bits(in))), static_cast<uint32_t>(want) << 16)
+    EXPECT_EQ(to_bf16(std::bit_cast<float>(in)), want) << std::hex << in;
+    EXPECT_EQ(std::bit_cast<uint32_t>(ref_bf16(std::bit_cast<float>(in))), static_cast<uint32_t>(want) << 16)
         << "reference rounding " << std::hex << in;
   }
   // NaN stays NaN (quiet, sign and leading payload kept), never becomes inf.
   for (uint32_t nan : {0x7fc00000u, 0xffc00000u, 0x7f800001u, 0x7fa00000u, 0x7fffffffu, 0xff800001u,
                        0x7f80ffffu}) {
-    const uint16_t h = to_bf16(from_bits(nan));
+    const uint16_t h = to_bf16(std::bit_cast<float>(nan));
     EXPECT_TRUE(std::isnan(from_bf16(h))) << std::hex << nan << " -> " << h;
     EXPECT_EQ(h & 0x8000, (nan >> 16) & 0x8000) << std::hex << nan;
     EXPECT_EQ(h & 0x40, 0x40) << "quiet " << std::hex << nan;
@@ -134,7 +125,7 @@ TEST(Bf16Convert, WideningExactAndRoundTrips) {
   // Every bf16 value widens exactly (its bits in the top half) and rounds back to itself.
   for (uint32_t h = 0; h < 0x10000; ++h) {
     const float x = from_bf16(static_cast<uint16_t>(h));
-    ASSERT_EQ(bits(x), h << 16);
+    ASSERT_EQ(std::bit_cast<uint32_t>(x), h << 16);
     if (!std::isnan(x)) {
       ASSERT_EQ(to_bf16(x), h) << std::hex << h;
     }
@@ -144,7 +135,7 @@ TEST(Bf16Convert, WideningExactAndRoundTrips) {
   Rng rng(3);
   std::vector<float> x(1 << 18);
   for (auto& v : x) {
-    do v = from_bits(static_cast<uint32_t>(rng.next_u64() >> 32));
+    do v = std::bit_cast<float>(static_cast<uint32_t>(rng.next_u64() >> 32));
     while (std::isnan(v));
   }
   std::vector<uint16_t> h(x.size());
@@ -153,8 +144,8 @@ TEST(Bf16Convert, WideningExactAndRoundTrips) {
   from_bf16(h.data(), back.data(), static_cast<int64_t>(h.size()));
   for (size_t i = 0; i < x.size(); ++i) {
     ASSERT_EQ(h[i], to_bf16(x[i])) << i;
-    ASSERT_EQ(bits(back[i]), static_cast<uint32_t>(h[i]) << 16) << i;
-    ASSERT_EQ(bits(ref_bf16(x[i])), static_cast<uint32_t>(h[i]) << 16) << std::hex << bits(x[i]);
+    ASSERT_EQ(std::bit_cast<uint32_t>(back[i]), static_cast<uint32_t>(h[i]) << 16) << i;
+    ASSERT_EQ(std::bit_cast<uint32_t>(ref_bf16(x[i])), static_cast<uint32_t>(h[i]) << 16) << std::hex << std::bit_cast<uint32_t>(x[i]);
   }
 }
 
@@ -278,7 +269,7 @@ TEST(GemmBf16, PackersRoundToNearestEven) {
                               0x3f80c000, 0x40490fdb, 0xc2f6e979, 0x3e99999a, 0x3f7fffff};
   const int64_t R = 37, K = 45;  // tile edges and an odd K
   std::vector<float> X(R * K);
-  for (size_t i = 0; i < X.size(); ++i) X[i] = from_bits(pattern[(i * 7) % 10]) * (1 + i % 3);
+  for (size_t i = 0; i < X.size(); ++i) X[i] = std::bit_cast<float>(pattern[(i * 7) % 10]) * (1 + i % 3);
   std::vector<float> I(K * K, 0.f);
   for (int64_t k = 0; k < K; ++k) I[k * K + k] = 1.f;
   for (bool t : {false, true}) {
@@ -290,14 +281,14 @@ TEST(GemmBf16, PackersRoundToNearestEven) {
     gemm(t, false, R, K, K, 1.f, Xs.data(), t ? R : K, I.data(), K, 0.f, C.data(), K,
          Precision::bf16);
     for (int64_t i = 0; i < R * K; ++i)
-      ASSERT_EQ(bits(C[i]), bits(ref_bf16(X[i]))) << "A side ta=" << t << " at " << i;
+      ASSERT_EQ(std::bit_cast<uint32_t>(C[i]), std::bit_cast<uint32_t>(ref_bf16(X[i]))) << "A side ta=" << t << " at " << i;
     // X^T as B (K, R): stored (K, R) or, transposed, (R, K)
     std::vector<float> D(K * R, -7.f);
     gemm(false, !t, K, R, K, 1.f, I.data(), K, Xs.data(), t ? R : K, 0.f, D.data(), R,
          Precision::bf16);
     for (int64_t i = 0; i < R; ++i)
       for (int64_t k = 0; k < K; ++k)
-        ASSERT_EQ(bits(D[k * R + i]), bits(ref_bf16(X[i * K + k])))
+        ASSERT_EQ(std::bit_cast<uint32_t>(D[k * R + i]), std::bit_cast<uint32_t>(ref_bf16(X[i * K + k])))
             << "B side tb=" << !t << " at " << i << "," << k;
   }
 }
