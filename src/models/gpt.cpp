@@ -74,8 +74,9 @@ CrossCondGpt::CrossCondGpt(const GptConfig& c, Rng& rng) : cfg_(c) {
       nn::init_normal_(p, 0.f, 0.02f, rng);
     }
   });
-  // With log-variance biases 0, z starts as N(0, 1) noise, about 50x the N(0, 0.02) embeddings it
-  // is added to, so the music stream begins as noise; z_logvar_init sets its starting scale.
+  // With log-variance biases 0, z starts as N(0, 1) noise, about 1000x the samp_enc output h it is
+  // added to (about 1e-3 per element at this init), so the music stream begins as noise;
+  // z_logvar_init sets its starting scale.
   if (c.res_sampling && c.z_logvar_init != 0.f) {
     for (nn::Linear* l : {&samp_prior, &samp_post}) {
       float* b = l->bias.data().data();
