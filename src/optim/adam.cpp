@@ -1,6 +1,15 @@
 // Adam / AdamW with torch 1.13's single-tensor arithmetic (float32 element math, double
 // scalars cast to float where torch casts them), and global grad-norm clipping.
+#include <algorithm>
 #include <cmath>
+
+#if defined(__AVX512F__)
+#include <immintrin.h>
+// GCC 12 flags the intentionally undefined vector inside _mm512_sqrt_ps (`__m512 __Y = __Y`) as
+// maybe-uninitialized: a false positive in a system header (as in src/tensor/gemm.cpp).
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#endif
 
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
@@ -23,6 +32,75 @@ Adam::Adam(const ParamList& params, const AdamConfig& cfg)
 
 void Adam::zero_grad() const { nn::zero_grad(params_); }
 
+namespace {
+
+// Adam's per-element coefficients for one parameter tensor.
+struct AdamCoef {
+  float decay, wd, b1, omb1, b2, omb2, bc2_sqrt, eps, neg_step;
+  bool l2, dec;  // L2 weight decay added to the gradient / decoupled (AdamW) decay of p
+};
+
+// One element, torch 1.13's operation order. The two FMAs are the contractions GCC made of the
+// earlier plain-expression loop (-march=native), written out so the vector path below gives the
+// same bits: m = m b1 + (1 - b1) g and v = v b2 + (1 - b2) g g, each one FMA.
+inline void adam_element(float& p, float g, float& m, float& v, const AdamCoef& c) {
+  if (c.dec) p = p * c.decay;
+  const float gj = c.l2 ? std::fma(c.wd, p, g) : g;
+  m = std::fma(m, c.b1, c.omb1 * gj);
+  v = std::fma(v, c.b2, c.omb2 * gj * gj);
+  const float denom = std::sqrt(v) / c.bc2_sqrt + c.eps;
+  p = p + (c.neg_step * m) / denom;
+}
+
+// Elements [lo, hi): 16 lanes at a time with the operations of adam_element (IEEE mul, add, div,
+// sqrt and fma are exact-rounded per lane, so the bits are those of the scalar form).
+void adam_range(float* p, const float* g, float* m, float* v, int64_t lo, int64_t hi,
+                const AdamCoef& c) {
+#if defined(__AVX512F__)
+  const __m512 decay = _mm512_set1_ps(c.decay), wd = _mm512_set1_ps(c.wd);
+  const __m512 b1 = _mm512_set1_ps(c.b1), omb1 = _mm512_set1_ps(c.omb1);
+  const __m512 b2 = _mm512_set1_ps(c.b2), omb2 = _mm512_set1_ps(c.omb2);
+  const __m512 bc2 = _mm512_set1_ps(c.bc2_sqrt), eps = _mm512_set1_ps(c.eps);
+  const __m512 neg_step = _mm512_set1_ps(c.neg_step);
+  for (int64_t j = lo; j < hi; j += 16) {
+    const __mmask16 k = hi - j >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (hi - j)) - 1);
+    __m512 P = _mm512_maskz_loadu_ps(k, p + j), G = _mm512_maskz_loadu_ps(k, g + j);
+    __m512 M = _mm512_maskz_loadu_ps(k, m + j), V = _mm512_maskz_loadu_ps(k, v + j);
+    if (c.dec) P = _mm512_mul_ps(P, decay);
+    if (c.l2) G = _mm512_fmadd_ps(wd, P, G);
+    M = _mm512_fmadd_ps(M, b1, _mm512_mul_ps(omb1, G));
+    V = _mm512_fmadd_ps(V, b2, _mm512_mul_ps(_mm512_mul_ps(omb2, G), G));
+    const __m512 D = _mm512_add_ps(_mm512_div_ps(_mm512_sqrt_ps(V), bc2), eps);
+    P = _mm512_add_ps(P, _mm512_div_ps(_mm512_mul_ps(neg_step, M), D));
+    _mm512_mask_storeu_ps(p + j, k, P);
+    _mm512_mask_storeu_ps(m + j, k, M);
+    _mm512_mask_storeu_ps(v + j, k, V);
+  }
+#else
+  for (int64_t j = lo; j < hi; ++j) adam_element(p[j], g[j], m[j], v[j], c);
+#endif
+}
+
+}  // namespace
+
+void detail::adam_update_scalar(float* p, const float* g, float* m, float* v, int64_t n,
+                                const AdamScalars& s) {
+  const AdamCoef c{s.decay, s.wd,       s.b1,  s.omb1, s.b2, s.omb2, s.bc2_sqrt,
+                   s.eps,   s.neg_step, s.l2,  s.dec};
+  for (int64_t j = 0; j < n; ++j) adam_element(p[j], g[j], m[j], v[j], c);
+}
+
+void detail::adam_update(float* p, const float* g, float* m, float* v, int64_t n,
+                         const AdamScalars& s) {
+  const AdamCoef c{s.decay, s.wd,       s.b1,  s.omb1, s.b2, s.omb2, s.bc2_sqrt,
+                   s.eps,   s.neg_step, s.l2,  s.dec};
+  constexpr int64_t kBlock = 1 << 14;  // elements per parallel task (a multiple of 16)
+  const int64_t nb = (n + kBlock - 1) / kBlock;
+  // p, g, m, v: (n) element-wise; blocks are independent.
+  M2C_PARALLEL_FOR_IF(n > (1 << 15))
+  for (int64_t b = 0; b < nb; ++b) adam_range(p, g, m, v, b * kBlock, std::min(n, (b + 1) * kBlock), c);
+}
+
 void Adam::step() {
   const bool decoupled = cfg_.kind == "adamw";
   const double wd = cfg_.weight_decay;
@@ -36,29 +114,20 @@ void Adam::step() {
     s.step += 1;
     const double bc1 = 1.0 - std::pow(cfg_.beta1, static_cast<double>(s.step));
     const double bc2 = 1.0 - std::pow(cfg_.beta2, static_cast<double>(s.step));
-    const float step_size = static_cast<float>(lr_ / bc1);
-    const float bc2_sqrt = static_cast<float>(std::sqrt(bc2));
-    const float decay = static_cast<float>(1.0 - lr_ * wd);
-    const float wdf = static_cast<float>(wd);
-    const float b1 = static_cast<float>(cfg_.beta1), omb1 = static_cast<float>(1.0 - cfg_.beta1);
-    const float b2 = static_cast<float>(cfg_.beta2), omb2 = static_cast<float>(1.0 - cfg_.beta2);
-    const float eps = static_cast<float>(cfg_.eps);
-    const bool l2 = !decoupled && wd != 0.0, dec = decoupled && wd != 0.0;
-    float* p = var.data().data();
-    const float* gp = g.data();
-    float* m = s.exp_avg.data();
-    float* v = s.exp_avg_sq.data();
-    const int64_t n = var.numel();
-    // p, g, m, v: (n) element-wise; iterations are independent.
-    M2C_PARALLEL_FOR_IF(n > (1 << 15))
-    for (int64_t j = 0; j < n; ++j) {
-      if (dec) p[j] = p[j] * decay;
-      const float gj = l2 ? gp[j] + wdf * p[j] : gp[j];
-      m[j] = m[j] * b1 + omb1 * gj;
-      v[j] = v[j] * b2 + omb2 * gj * gj;
-      const float denom = std::sqrt(v[j]) / bc2_sqrt + eps;
-      p[j] = p[j] + (-step_size) * m[j] / denom;
-    }
+    detail::AdamScalars a;
+    a.neg_step = -static_cast<float>(lr_ / bc1);
+    a.bc2_sqrt = static_cast<float>(std::sqrt(bc2));
+    a.decay = static_cast<float>(1.0 - lr_ * wd);
+    a.wd = static_cast<float>(wd);
+    a.b1 = static_cast<float>(cfg_.beta1);
+    a.omb1 = static_cast<float>(1.0 - cfg_.beta1);
+    a.b2 = static_cast<float>(cfg_.beta2);
+    a.omb2 = static_cast<float>(1.0 - cfg_.beta2);
+    a.eps = static_cast<float>(cfg_.eps);
+    a.l2 = !decoupled && wd != 0.0;
+    a.dec = decoupled && wd != 0.0;
+    detail::adam_update(var.data().data(), g.data(), s.exp_avg.data(), s.exp_avg_sq.data(),
+                        var.numel(), a);
   }
 }
 

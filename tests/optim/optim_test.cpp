@@ -11,7 +11,9 @@
 //   the bound (gradients differ at 1e-7, Adam's m/sqrt(v) amplifies little here).
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
+#include <vector>
 
 #include "m2c/base/parallel.h"
 #include "m2c/io/config.h"
@@ -213,6 +215,44 @@ TEST(Adam, StateNamesAndSkipsParamsWithoutGrad) {
   AdamConfig bad;
   bad.kind = "sgd";
   EXPECT_THROW(Adam(ps, bad), Error);
+}
+
+// The vectorised update (16 lanes, masked tail, parallel blocks) against its scalar form, bit for
+// bit, for every weight-decay mode: lengths around the lane and block sizes, gradients from 1e-30
+// to 1e3 (v underflows and overflows its useful range), moments already warm.
+TEST(Adam, VectorUpdateEqualsScalarBitForBit) {
+  Rng rng(11);
+  for (int mode = 0; mode < 3; ++mode) {
+    detail::AdamScalars s;
+    s.l2 = mode == 1;
+    s.dec = mode == 2;
+    s.wd = mode ? 0.01f : 0.f;
+    s.decay = mode == 2 ? 0.99999f : 1.f;
+    s.b1 = 0.5f;
+    s.omb1 = 0.5f;
+    s.bc2_sqrt = 0.0316f;
+    s.neg_step = -3e-4f;
+    for (int64_t n : {1, 15, 16, 17, 1000, (1 << 14) + 5, (1 << 16) + 33}) {
+      std::vector<float> p(n), g(n), m(n), v(n);
+      for (int64_t i = 0; i < n; ++i) {
+        p[i] = static_cast<float>(rng.normal());
+        g[i] = static_cast<float>(rng.normal() * std::pow(10.0, -30.0 + 33.0 * rng.uniform()));
+        m[i] = static_cast<float>(0.1 * rng.normal());
+        v[i] = static_cast<float>(std::abs(0.01 * rng.normal()));
+      }
+      auto p2 = p, m2 = m, v2 = v;
+      for (int rep = 0; rep < 2; ++rep) {
+        detail::adam_update(p.data(), g.data(), m.data(), v.data(), n, s);
+        detail::adam_update_scalar(p2.data(), g.data(), m2.data(), v2.data(), n, s);
+      }
+      for (int64_t i = 0; i < n; ++i) {
+        ASSERT_EQ(std::bit_cast<uint32_t>(p[i]), std::bit_cast<uint32_t>(p2[i]))
+            << "mode " << mode << " n " << n << " i " << i;
+        ASSERT_EQ(std::bit_cast<uint32_t>(m[i]), std::bit_cast<uint32_t>(m2[i]));
+        ASSERT_EQ(std::bit_cast<uint32_t>(v[i]), std::bit_cast<uint32_t>(v2[i]));
+      }
+    }
+  }
 }
 
 TEST(Adam, ConfigIsStrict) {

@@ -51,6 +51,21 @@ struct AdamConfig {
 using StateTensorVisitor = std::function<void(const std::string& name, Tensor& t)>;
 using StateCounterVisitor = std::function<void(const std::string& name, int64_t& n)>;
 
+namespace detail {
+// Adam's float coefficients for one tensor: p <- p decay (AdamW, if dec); g <- g + wd p (if l2);
+// m <- m b1 + omb1 g; v <- v b2 + omb2 g^2; p <- p + neg_step m / (sqrt(v) / bc2_sqrt + eps).
+struct AdamScalars {
+  float decay = 1.f, wd = 0.f, b1 = 0.9f, omb1 = 0.1f, b2 = 0.999f, omb2 = 0.001f;
+  float bc2_sqrt = 1.f, eps = 1e-8f, neg_step = 0.f;
+  bool l2 = false, dec = false;
+};
+// The update of n elements: AVX-512 lanes in parallel blocks where the build has AVX-512; the
+// scalar form gives the same bits (tested).
+void adam_update(float* p, const float* g, float* m, float* v, int64_t n, const AdamScalars& s);
+void adam_update_scalar(float* p, const float* g, float* m, float* v, int64_t n,
+                        const AdamScalars& s);
+}  // namespace detail
+
 class Adam {
  public:
   // Keeps the trainable entries of `params` (requires_grad); the list's Vars are shared handles.
