@@ -5,6 +5,7 @@
 // P are saved in fp32 (under ops::saved_bf16() they are recomputed in the backward instead, and
 // q, k and v kept as bf16 copies: they feed only products); dropout masks are regenerated from
 // the counter-based key.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -39,6 +40,108 @@ void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
   apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, false);
 }
 
+// row (n) = softmax(row + mrow) (mrow may be null); a row whose entries are all -inf gets zeros.
+// The scalar form: std::exp and a sum in index order (the fp32 path's bits).
+void softmax_row_scalar(float* row, const float* mrow, int64_t n) {
+  if (mrow)
+    for (int64_t j = 0; j < n; ++j) row[j] += mrow[j];
+  float m = -std::numeric_limits<float>::infinity();
+  for (int64_t j = 0; j < n; ++j) m = std::max(m, row[j]);
+  if (m == -std::numeric_limits<float>::infinity()) {
+    for (int64_t j = 0; j < n; ++j) row[j] = 0.f;
+    return;
+  }
+  float s = 0.f;
+  for (int64_t j = 0; j < n; ++j) {
+    row[j] = std::exp(row[j] - m);
+    s += row[j];
+  }
+  const float inv = 1.f / s;
+  for (int64_t j = 0; j < n; ++j) row[j] *= inv;
+}
+
+// r (n) = p (r - sum_j r_j p_j): the softmax backward of one row, given its weights p.
+void softmax_row_backward_scalar(float* r, const float* p, int64_t n) {
+  float s = 0.f;
+  for (int64_t j = 0; j < n; ++j) s += r[j] * p[j];
+  for (int64_t j = 0; j < n; ++j) r[j] = p[j] * (r[j] - s);
+}
+
+#if M2C_MVEC
+inline __mmask16 lanes(int64_t left) {
+  return left >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << left) - 1);
+}
+
+// The same two rows in 16-lane vectors: libmvec's expf and lane-wise sums (a fixed order, so
+// deterministic, but not the scalar form's bits). Used by the bf16 path only, so fp32 keeps its
+// bits; the products around it round to bf16 anyway.
+void softmax_row_vec(float* row, const float* mrow, int64_t n) {
+  const float ninf = -std::numeric_limits<float>::infinity();
+  __m512 vmax = _mm512_set1_ps(ninf);
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 k = lanes(n - j);
+    __m512 x = _mm512_maskz_loadu_ps(k, row + j);
+    if (mrow) {
+      x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(k, mrow + j));
+      _mm512_mask_storeu_ps(row + j, k, x);
+    }
+    vmax = _mm512_mask_max_ps(vmax, k, vmax, x);
+  }
+  const float m = _mm512_reduce_max_ps(vmax);
+  if (m == ninf) {
+    for (int64_t j = 0; j < n; ++j) row[j] = 0.f;
+    return;
+  }
+  const __m512 vm = _mm512_set1_ps(m);
+  __m512 vs = _mm512_setzero_ps();
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 k = lanes(n - j);
+    const __m512 e = _ZGVeN16v_expf(_mm512_sub_ps(_mm512_maskz_loadu_ps(k, row + j), vm));
+    _mm512_mask_storeu_ps(row + j, k, e);
+    vs = _mm512_mask_add_ps(vs, k, vs, e);
+  }
+  const __m512 inv = _mm512_set1_ps(1.f / _mm512_reduce_add_ps(vs));
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 k = lanes(n - j);
+    _mm512_mask_storeu_ps(row + j, k, _mm512_mul_ps(_mm512_maskz_loadu_ps(k, row + j), inv));
+  }
+}
+
+void softmax_row_backward_vec(float* r, const float* p, int64_t n) {
+  __m512 vs = _mm512_setzero_ps();
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 k = lanes(n - j);
+    vs = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(k, r + j), _mm512_maskz_loadu_ps(k, p + j), vs);
+  }
+  const __m512 s = _mm512_set1_ps(_mm512_reduce_add_ps(vs));
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 k = lanes(n - j);
+    const __m512 d = _mm512_sub_ps(_mm512_maskz_loadu_ps(k, r + j), s);
+    _mm512_mask_storeu_ps(r + j, k, _mm512_mul_ps(_mm512_maskz_loadu_ps(k, p + j), d));
+  }
+}
+#endif
+
+}  // namespace
+
+void detail::softmax_row(float* row, const float* mrow, int64_t n, tensor::Precision prec) {
+#if M2C_MVEC
+  if (prec == tensor::Precision::bf16) return softmax_row_vec(row, mrow, n);
+#endif
+  (void)prec;
+  softmax_row_scalar(row, mrow, n);
+}
+
+void detail::softmax_row_backward(float* r, const float* p, int64_t n, tensor::Precision prec) {
+#if M2C_MVEC
+  if (prec == tensor::Precision::bf16) return softmax_row_backward_vec(r, p, n);
+#endif
+  (void)prec;
+  softmax_row_backward_scalar(r, p, n);
+}
+
+namespace {
+
 // S (Tq, Tk) = softmax(scale q_bh k_bh^T + mask_b), the weights of task bh (a row whose entries
 // are all -inf gets zeros). The backward may call it again for the same bits.
 void softmax_weights(tensor::GemmIn q, tensor::GemmIn k, const float* mask, const AttnGeom& g, int64_t bh,
@@ -47,24 +150,8 @@ void softmax_weights(tensor::GemmIn q, tensor::GemmIn k, const float* mask, cons
   gemm_serial(false, true, g.Tq, g.Tk, g.D, g.scale, q.at(b * g.Tq * g.C + h * g.D), g.C,
               k.at(b * g.Tk * g.C + h * g.D), g.C, 0.f, S, g.Tk, g.prec);
   const float* mk = mask ? mask + (g.mask_batched ? b * TT : 0) : nullptr;
-  for (int64_t i = 0; i < g.Tq; ++i) {
-    float* row = S + i * g.Tk;
-    if (mk)
-      for (int64_t j = 0; j < g.Tk; ++j) row[j] += mk[i * g.Tk + j];
-    float m = -std::numeric_limits<float>::infinity();
-    for (int64_t j = 0; j < g.Tk; ++j) m = std::max(m, row[j]);
-    if (m == -std::numeric_limits<float>::infinity()) {
-      for (int64_t j = 0; j < g.Tk; ++j) row[j] = 0.f;
-      continue;
-    }
-    float s = 0.f;
-    for (int64_t j = 0; j < g.Tk; ++j) {
-      row[j] = std::exp(row[j] - m);
-      s += row[j];
-    }
-    const float inv = 1.f / s;
-    for (int64_t j = 0; j < g.Tk; ++j) row[j] *= inv;
-  }
+  for (int64_t i = 0; i < g.Tq; ++i)
+    detail::softmax_row(S + i * g.Tk, mk ? mk + i * g.Tk : nullptr, g.Tk, g.prec);
 }
 
 // y (B, Tq, C) = attention(q (B, Tq, C), k, v (B, Tk, C)); P (B, H, Tq, Tk) = softmax weights,
@@ -124,13 +211,7 @@ void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, ten
       apply_counter_dropout(dS, TT, g.p, sc, g.key, g.counter0 + static_cast<uint64_t>(bh * TT), dS,
                             false);
     }
-    for (int64_t i = 0; i < g.Tq; ++i) {
-      float* r = dS + i * g.Tk;
-      const float* pr = Pb + i * g.Tk;
-      float s = 0.f;
-      for (int64_t j = 0; j < g.Tk; ++j) s += r[j] * pr[j];
-      for (int64_t j = 0; j < g.Tk; ++j) r[j] = pr[j] * (r[j] - s);
-    }
+    for (int64_t i = 0; i < g.Tq; ++i) detail::softmax_row_backward(dS + i * g.Tk, Pb + i * g.Tk, g.Tk, g.prec);
     if (dq)
       gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k.at(ko), g.C, 1.f, dq + qo, g.C,
                   g.prec);

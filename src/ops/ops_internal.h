@@ -18,6 +18,16 @@
 #include <omp.h>
 #endif
 
+// glibc's vector math library (libmvec, glibc >= 2.35, AVX-512 variants; within 4 ulp of the
+// scalar functions) where the build targets AVX-512: GELU's erf and exp, the bf16 softmax's exp.
+#if defined(__AVX512F__) && defined(__GLIBC__) && \
+    (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 35))
+#include <immintrin.h>
+#define M2C_MVEC 1
+extern "C" __m512 _ZGVeN16v_erff(__m512);
+extern "C" __m512 _ZGVeN16v_expf(__m512);
+#endif
+
 namespace m2c::ops::detail {
 
 using autograd::Var;

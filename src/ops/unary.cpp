@@ -7,15 +7,8 @@
 #include "m2c/ops/ops.h"
 #include "ops_internal.h"
 
-// GELU's erf and exp go through glibc's vector math library (libmvec, glibc >= 2.35, AVX-512
-// variants; within 4 ulp of the scalar functions) when the build targets AVX-512; else std::erf.
-#if defined(__AVX512F__) && defined(__GLIBC__) && \
-    (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 35))
-#include <immintrin.h>
-#define M2C_GELU_MVEC 1
-extern "C" __m512 _ZGVeN16v_erff(__m512);
-extern "C" __m512 _ZGVeN16v_expf(__m512);
-#endif
+// GELU's erf and exp go through libmvec (M2C_MVEC, ops_internal.h) when the build targets
+// AVX-512; else std::erf.
 
 namespace m2c::ops {
 
@@ -149,7 +142,7 @@ Var relu(const Var& a) {
     relu_backward_bits(g.data(), reinterpret_cast<const uint64_t*>(bits.data()), n, gptr(in[0]));
   });
 }
-#if M2C_GELU_MVEC
+#if M2C_MVEC
 namespace {
 
 constexpr int64_t kGeluBlock = 4096;  // elements per parallel task (a multiple of 16)

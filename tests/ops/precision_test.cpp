@@ -15,7 +15,9 @@
 #include <cmath>
 #include <cstring>
 #include <functional>
+#include <limits>
 #include <optional>
+#include <vector>
 
 #include "m2c/base/error.h"
 #include "m2c/base/parallel.h"
@@ -143,6 +145,46 @@ TEST(Bf16Ops, AttentionWithinItsNormwiseBound) {
     std::printf("[bf16] attention %s relative L2 %.2e\n", i ? "grad" : "value", rel);
     EXPECT_LT(rel, std::ldexp(1.0, -5)) << "attention part " << i;
     EXPECT_GT(rel, 1e-4) << "attention part " << i << ": bf16 results equal fp32's";
+  }
+}
+
+// The bf16 path's softmax rows (16-lane vectors, libmvec's expf) against the fp32 path's scalar
+// rows, per element. Forward: each exp within 4 ulp of glibc's scalar expf (libmvec's stated
+// bound) + 1 of that one's; the row sum in another order within 2 (n - 1) u relatively; the
+// subtraction of the max is exact in both (same operands); the scale, 2 more: (2n + 6) u of the
+// weight. Backward r_j = p_j (r_j - s): s = sum r_k p_k in another order (with FMA) differs by at
+// most 2 n u sum |r_k p_k|, plus 2 u of |r'_j|. Masked (-inf) entries and an all -inf row too.
+TEST(Bf16Ops, SoftmaxRowsWithinTheirRoundingBound) {
+  Rng rng(3);
+  const double u = std::ldexp(1.0, -24);
+  for (int64_t n : {1, 5, 16, 17, 87, 100}) {
+    for (int masked = 0; masked < 3; ++masked) {
+      std::vector<float> x(n), mk(n, 0.f), r(n);
+      for (int64_t j = 0; j < n; ++j) {
+        x[j] = static_cast<float>(4.0 * rng.normal());
+        r[j] = static_cast<float>(rng.normal());
+        if (masked == 1 && j % 3 == 2) mk[j] = -std::numeric_limits<float>::infinity();
+        if (masked == 2) mk[j] = -std::numeric_limits<float>::infinity();
+      }
+      auto a = x, b = x;
+      detail::softmax_row(a.data(), mk.data(), n, Precision::fp32);
+      detail::softmax_row(b.data(), mk.data(), n, Precision::bf16);
+      for (int64_t j = 0; j < n; ++j)
+        ASSERT_LE(std::abs(double(b[j]) - a[j]), (2.0 * n + 6.0) * u * a[j])
+            << "n " << n << " masked " << masked << " j " << j << ": " << a[j] << " vs " << b[j];
+      if (masked == 2) {
+        for (int64_t j = 0; j < n; ++j) ASSERT_EQ(b[j], 0.f);
+        continue;
+      }
+      auto ra = r, rb = r;
+      double dot = 0;
+      for (int64_t j = 0; j < n; ++j) dot += std::abs(double(r[j]) * a[j]);
+      detail::softmax_row_backward(ra.data(), a.data(), n, Precision::fp32);
+      detail::softmax_row_backward(rb.data(), a.data(), n, Precision::bf16);
+      for (int64_t j = 0; j < n; ++j)
+        ASSERT_LE(std::abs(double(rb[j]) - ra[j]), 2.0 * n * u * dot * a[j] + 2.0 * u * std::abs(ra[j]))
+            << "backward n " << n << " j " << j;
+    }
   }
 }
 

@@ -247,4 +247,12 @@ VqResult vector_quantize(const Var& z_e, const Tensor& codebook);
 // The nearest-code search alone: z (N, D), codebook (K, D) -> codes (N).
 IndexTensor nearest_codes(const Tensor& z, const Tensor& codebook);
 
+namespace detail {
+// One row of attention's softmax, in place: row = softmax(row + mrow) (mrow may be null; a row of
+// -inf gives zeros), and its backward r = p (r - <r, p>). At bf16 (AVX-512 builds) 16-lane
+// vectors with libmvec's expf; otherwise std::exp and sums in index order (fp32's bits).
+void softmax_row(float* row, const float* mrow, int64_t n, tensor::Precision prec);
+void softmax_row_backward(float* r, const float* p, int64_t n, tensor::Precision prec);
+}  // namespace detail
+
 }  // namespace m2c::ops
