@@ -68,12 +68,15 @@ void softmax_row_backward_scalar(float* r, const float* p, int64_t n) {
 }
 
 #if M2C_MVEC
+// The least x whose expf is a normal float (expf(-87.33) = 1.2e-38 = FLT_MIN).
+constexpr float kExpNormalMin = -87.33f;
+
 inline __mmask16 lanes(int64_t left) {
   return left >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << left) - 1);
 }
 
 // The same two rows in 16-lane vectors: libmvec's expf and lane-wise sums (a fixed order, so
-// deterministic, but not the scalar form's bits). Used by the bf16 path only, so fp32 keeps its
+// deterministic, but not the scalar form's bits), weights below FLT_MIN flushed to 0. Used by the bf16 path only, so fp32 keeps its
 // bits; the products around it round to bf16 anyway.
 void softmax_row_vec(float* row, const float* mrow, int64_t n) {
   const float ninf = -std::numeric_limits<float>::infinity();
@@ -92,11 +95,15 @@ void softmax_row_vec(float* row, const float* mrow, int64_t n) {
     for (int64_t j = 0; j < n; ++j) row[j] = 0.f;
     return;
   }
-  const __m512 vm = _mm512_set1_ps(m);
+  // libmvec's expf takes a slow path (13-30x) for arguments whose result is denormal or 0, as the
+  // masked entries' are: those weights (below FLT_MIN, 1.2e-38 of the row's largest) are set to 0.
+  const __m512 vm = _mm512_set1_ps(m), lo = _mm512_set1_ps(kExpNormalMin);
   __m512 vs = _mm512_setzero_ps();
   for (int64_t j = 0; j < n; j += 16) {
     const __mmask16 k = lanes(n - j);
-    const __m512 e = _ZGVeN16v_expf(_mm512_sub_ps(_mm512_maskz_loadu_ps(k, row + j), vm));
+    const __m512 x = _mm512_sub_ps(_mm512_maskz_loadu_ps(k, row + j), vm);
+    const __mmask16 below = _mm512_cmp_ps_mask(x, lo, _CMP_LT_OQ);  // false for NaN
+    const __m512 e = _mm512_maskz_mov_ps(~below, _ZGVeN16v_expf(_mm512_max_ps(lo, x)));  // NaN stays
     _mm512_mask_storeu_ps(row + j, k, e);
     vs = _mm512_mask_add_ps(vs, k, vs, e);
   }

@@ -152,7 +152,7 @@ TEST(Bf16Ops, AttentionWithinItsNormwiseBound) {
 // rows, per element. Forward: each exp within 4 ulp of glibc's scalar expf (libmvec's stated
 // bound) + 1 of that one's; the row sum in another order within 2 (n - 1) u relatively; the
 // subtraction of the max is exact in both (same operands); the scale, 2 more: (2n + 6) u of the
-// weight. Backward r_j = p_j (r_j - s): s = sum r_k p_k in another order (with FMA) differs by at
+// weight, plus FLT_MIN (the vector row flushes weights below it to 0). Backward r_j = p_j (r_j - s): s = sum r_k p_k in another order (with FMA) differs by at
 // most 2 n u sum |r_k p_k|, plus 2 u of |r'_j|. Masked (-inf) entries and an all -inf row too.
 TEST(Bf16Ops, SoftmaxRowsWithinTheirRoundingBound) {
   Rng rng(3);
@@ -161,7 +161,7 @@ TEST(Bf16Ops, SoftmaxRowsWithinTheirRoundingBound) {
     for (int masked = 0; masked < 3; ++masked) {
       std::vector<float> x(n), mk(n, 0.f), r(n);
       for (int64_t j = 0; j < n; ++j) {
-        x[j] = static_cast<float>(4.0 * rng.normal());
+        x[j] = static_cast<float>((j % 7 == 3 ? 30.0 : 4.0) * rng.normal());  // some below e^-87
         r[j] = static_cast<float>(rng.normal());
         if (masked == 1 && j % 3 == 2) mk[j] = -std::numeric_limits<float>::infinity();
         if (masked == 2) mk[j] = -std::numeric_limits<float>::infinity();
@@ -170,7 +170,8 @@ TEST(Bf16Ops, SoftmaxRowsWithinTheirRoundingBound) {
       detail::softmax_row(a.data(), mk.data(), n, Precision::fp32);
       detail::softmax_row(b.data(), mk.data(), n, Precision::bf16);
       for (int64_t j = 0; j < n; ++j)
-        ASSERT_LE(std::abs(double(b[j]) - a[j]), (2.0 * n + 6.0) * u * a[j])
+        ASSERT_LE(std::abs(double(b[j]) - a[j]),
+                  (2.0 * n + 6.0) * u * a[j] + std::numeric_limits<float>::min())
             << "n " << n << " masked " << masked << " j " << j << ": " << a[j] << " vs " << b[j];
       if (masked == 2) {
         for (int64_t j = 0; j < n; ++j) ASSERT_EQ(b[j], 0.f);
@@ -184,6 +185,18 @@ TEST(Bf16Ops, SoftmaxRowsWithinTheirRoundingBound) {
       for (int64_t j = 0; j < n; ++j)
         ASSERT_LE(std::abs(double(rb[j]) - ra[j]), 2.0 * n * u * dot * a[j] + 2.0 * u * std::abs(ra[j]))
             << "backward n " << n << " j " << j;
+    }
+  }
+}
+
+// A NaN score makes the whole row NaN in both forms (the vector row's flush to 0 must not hide it).
+TEST(Bf16Ops, SoftmaxRowKeepsNaN) {
+  for (int64_t n : {5, 40}) {
+    for (Precision p : {Precision::fp32, Precision::bf16}) {
+      std::vector<float> x(n, -1.f);
+      x[n / 2] = std::numeric_limits<float>::quiet_NaN();
+      detail::softmax_row(x.data(), nullptr, n, p);
+      for (int64_t j = 0; j < n; ++j) EXPECT_TRUE(std::isnan(x[j])) << "n " << n << " j " << j;
     }
   }
 }
