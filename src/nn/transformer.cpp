@@ -49,8 +49,8 @@ TransformerBlock::TransformerBlock(const TransformerBlockConfig& c, Rng& rng)
 
 Var TransformerBlock::forward(const Var& x, const Tensor& mask, const ForwardCtx& ctx) const {
   const Var h = ops::add(x, attn.forward(ln1.forward(x), mask, ctx));
-  const Var a = ops::linear_gelu(ln2.forward(h), mlp0.weight, mlp0.bias);  // gelu(mlp0(.))
-  const Var m = mlp_drop.forward(mlp2.forward(a), ctx);
+  const Var z = mlp0.forward(ln2.forward(h));
+  const Var m = mlp_drop.forward(ops::gelu_linear(z, mlp2.weight, mlp2.bias), ctx);  // mlp2(gelu(z))
   return ops::add(h, m);
 }
 

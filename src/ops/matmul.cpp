@@ -1,6 +1,9 @@
 // matmul (2-D, batched, batched x shared 2-D) and linear (x W^T + b, PyTorch's W layout), all
 // through tensor::gemm. Batches of small products run in parallel over the batch with one serial
 // GEMM each; large products use the blocked parallel gemm. The choice depends on shapes only.
+#include <algorithm>
+#include <utility>
+
 #include "m2c/ops/ops.h"
 #include "m2c/tensor/gemm.h"
 #include "ops_internal.h"
@@ -15,7 +18,7 @@ using tensor::gemm_serial;
 
 constexpr double kSmallGemmFlops = 4.0e6;
 
-// out (R, out_f) = x (R, in_f) @ W^T [+ b] (linear's forward, and linear_gelu's recomputation).
+// out (R, out_f) = x (R, in_f) @ W^T [+ b] (linear's and gelu_linear's forward).
 void linear_forward(tensor::GemmIn x, const WeightOperand& w, const float* b, int64_t R, int64_t in_f,
                     int64_t out_f, float* out, tensor::Precision prec) {
   if (b) {
@@ -24,6 +27,38 @@ void linear_forward(tensor::GemmIn x, const WeightOperand& w, const float* b, in
       for (int64_t j = 0; j < out_f; ++j) out[r * out_f + j] = b[j];
   }
   gemm(false, true, R, out_f, in_f, 1.f, x, in_f, w.in(), in_f, b ? 1.f : 0.f, out, out_f, prec);
+}
+
+// The backward of out (R, out_f) = x W^T + b for its gradient g: gx (R, in_f) += g W,
+// gw (out_f, in_f) += g^T x, gb (out_f) += column sums of g, each only where non-null.
+void linear_backward(const float* g, tensor::GemmIn x, const WeightOperand& w, int64_t R,
+                     int64_t in_f, int64_t out_f, float* gx, float* gw, float* gb,
+                     tensor::Precision prec) {
+  if (gx) gemm(false, false, R, in_f, out_f, 1.f, g, out_f, w.in(), in_f, 1.f, gx, in_f, prec);
+  if (gw) gemm(true, false, out_f, in_f, R, 1.f, g, out_f, x, in_f, 1.f, gw, in_f, prec);
+  if (gb) {
+    constexpr int64_t kCols = 64;
+    const int64_t nblk = (out_f + kCols - 1) / kCols;
+    M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
+    for (int64_t blk = 0; blk < nblk; ++blk) {
+      const int64_t j0 = blk * kCols, j1 = std::min(out_f, j0 + kCols);
+      for (int64_t r = 0; r < R; ++r)
+        for (int64_t j = j0; j < j1; ++j) gb[j] += g[r * out_f + j];
+    }
+  }
+}
+
+// Checks linear's operands; returns in_f and out_f.
+std::pair<int64_t, int64_t> check_linear(const char* op, const Var& x, const Var& w, const Var& b) {
+  M2C_CHECK(x.defined() && w.defined(), op, ": undefined input");
+  const Shape& sx = x.shape();
+  M2C_CHECK(w.ndim() == 2, op, ": weight must be (out, in), got ", w.shape().str());
+  M2C_CHECK(sx.size() >= 1 && sx[sx.size() - 1] == w.dim(1), op, ": input ", sx.str(),
+            " does not match weight (out, in) ", w.shape().str());
+  if (b.defined())
+    M2C_CHECK(b.ndim() == 1 && b.dim(0) == w.dim(0), op, ": bias ", b.shape().str(),
+              " does not match weight ", w.shape().str());
+  return {w.dim(1), w.dim(0)};
 }
 
 // C[b] (M,N) = op(A[b]) op(B[b]) + beta C[b] for b < nb; stride_* = 0 shares a matrix.
@@ -105,18 +140,10 @@ Var matmul(const Var& a, const Var& b) {
 }
 
 Var linear(const Var& x, const Var& w, const Var& b) {
-  M2C_CHECK(x.defined() && w.defined(), "linear: undefined input");
-  const Shape& sx = x.shape();
-  M2C_CHECK(w.ndim() == 2, "linear: weight must be (out, in), got ", w.shape().str());
-  M2C_CHECK(sx.size() >= 1 && sx[sx.size() - 1] == w.dim(1), "linear: input ", sx.str(),
-            " does not match weight (out, in) ", w.shape().str());
-  const int64_t in_f = w.dim(1), out_f = w.dim(0);
+  const auto [in_f, out_f] = check_linear("linear", x, w, b);
   const bool has_b = b.defined();
-  if (has_b)
-    M2C_CHECK(b.ndim() == 1 && b.dim(0) == out_f, "linear: bias ", b.shape().str(),
-              " does not match weight ", w.shape().str());
   const int64_t R = in_f ? x.numel() / in_f : 0;
-  Shape out_shape = sx;
+  Shape out_shape = x.shape();
   out_shape[out_shape.size() - 1] = out_f;
   Tensor out = Tensor::empty(out_shape);
   const Tensor tw = w.data();
@@ -130,43 +157,43 @@ Var linear(const Var& x, const Var& w, const Var& b) {
   return autograd::make_result(
       out, "linear", std::move(inputs),
       [ox, tw, wop, R, in_f, out_f, has_b, prec](const Tensor& g, std::span<const Var> in) {
-        if (in[0].requires_grad())  // dx (R,in) += g (R,out) @ W (out,in)
-          gemm(false, false, R, in_f, out_f, 1.f, g.data(), out_f, wop.in(), in_f, 1.f,
-               gptr(in[0]), in_f, prec);
-        if (in[1].requires_grad())  // dW (out,in) += g^T (out,R) @ x (R,in)
-          gemm(true, false, out_f, in_f, R, 1.f, g.data(), out_f, ox.in(), in_f, 1.f, gptr(in[1]),
-               in_f, prec);
-        if (has_b && in[2].requires_grad()) {  // db (out) += column sums of g
-          float* gb = gptr(in[2]);
-          const float* gp = g.data();
-          constexpr int64_t kCols = 64;
-          const int64_t nblk = (out_f + kCols - 1) / kCols;
-          M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
-          for (int64_t blk = 0; blk < nblk; ++blk) {
-            const int64_t j0 = blk * kCols, j1 = std::min(out_f, j0 + kCols);
-            for (int64_t r = 0; r < R; ++r)
-              for (int64_t j = j0; j < j1; ++j) gb[j] += gp[r * out_f + j];
-          }
-        }
+        linear_backward(g.data(), ox.in(), wop, R, in_f, out_f,
+                        in[0].requires_grad() ? gptr(in[0]) : nullptr,
+                        in[1].requires_grad() ? gptr(in[1]) : nullptr,
+                        has_b && in[2].requires_grad() ? gptr(in[2]) : nullptr, prec);
       });
 }
 
-Var linear_gelu(const Var& x, const Var& w, const Var& b) {
+Var gelu_linear(const Var& z, const Var& w, const Var& b) {
   const tensor::Precision prec = precision();
-  if (!saved_bf16_active(prec) || !autograd::grad_enabled()) return gelu(linear(x, w, b));
-  Var z = linear(x, w, b);
-  // What linear kept (the same bf16 copy of x, the cached weight) and the bias: z's recipe.
-  const SavedOperand ox = save_operand(x, prec);
-  const Tensor tw = w.data(), tb = b.defined() ? b.data() : Tensor();
+  if (!saved_bf16_active(prec) || !autograd::grad_enabled()) return linear(gelu(z), w, b);
+  const auto [in_f, out_f] = check_linear("gelu_linear", z, w, b);
+  const bool has_b = b.defined();
+  const int64_t R = in_f ? z.numel() / in_f : 0, n = z.numel();
+  Shape out_shape = z.shape();
+  out_shape[out_shape.size() - 1] = out_f;
+  Tensor out = Tensor::empty(out_shape);
+  const Tensor tz = z.data(), tw = w.data();
   const WeightOperand wop = weight_operand(tw, prec);
-  const int64_t in_f = w.dim(1), out_f = w.dim(0), R = in_f ? x.numel() / in_f : 0;
-  Tensor y = Tensor::empty(z.shape());
-  gelu_forward(z.data().data(), y.data(), y.numel());
+  {
+    // y = gelu(z) lives only for the product; the packer rounds it as a bf16 copy would be.
+    Tensor y = Tensor::empty(tz.shape());
+    gelu_forward(tz.data(), y.data(), n);
+    linear_forward(y.data(), wop, has_b ? b.data().data() : nullptr, R, in_f, out_f, out.data(),
+                   prec);
+  }
+  std::vector<Var> inputs{z, w};
+  if (has_b) inputs.push_back(b);
   return autograd::make_result(
-      y, "gelu", {z}, [ox, tw, tb, wop, R, in_f, out_f, prec](const Tensor& g, std::span<const Var> in) {
-        Tensor zr = Tensor::empty(g.shape());
-        linear_forward(ox.in(), wop, tb.defined() ? tb.data() : nullptr, R, in_f, out_f, zr.data(), prec);
-        gelu_backward(g.data(), zr.data(), g.numel(), gptr(in[0]));
+      out, "gelu_linear", std::move(inputs),
+      [tz, tw, wop, R, in_f, out_f, n, has_b, prec](const Tensor& g, std::span<const Var> in) {
+        Tensor y = Tensor::empty(tz.shape());  // gelu(z) again: the same bits
+        gelu_forward(tz.data(), y.data(), n);
+        Tensor dy = in[0].requires_grad() ? Tensor::zeros(tz.shape()) : Tensor();
+        linear_backward(g.data(), y.data(), wop, R, in_f, out_f, dy.defined() ? dy.data() : nullptr,
+                        in[1].requires_grad() ? gptr(in[1]) : nullptr,
+                        has_b && in[2].requires_grad() ? gptr(in[2]) : nullptr, prec);
+        if (dy.defined()) gelu_backward(dy.data(), tz.data(), n, gptr(in[0]));
       });
 }
 

@@ -127,15 +127,15 @@ TEST(SavedBf16, LinearAndMatmulBitIdentical) {
   EXPECT_EQ(saved_bf16_stats().copies, before.copies);
 }
 
-// linear_gelu recomputes the linear's output in the backward: the same bits as gelu(linear).
-TEST(SavedBf16, LinearGeluBitIdentical) {
+// gelu_linear recomputes GELU's output in the backward: the same bits as linear(gelu(z)).
+TEST(SavedBf16, GeluLinearBitIdentical) {
   if (!tensor::bf16_gemm_available()) GTEST_SKIP() << "no AVX512_BF16 on this CPU";
-  const std::vector<Shape> shapes{{3, 29, 64}, {96, 64}, {96}};
-  expect_identical("linear_gelu", [](In x) { return linear_gelu(x[0], x[1], x[2]); }, shapes);
-  expect_identical("linear_gelu_no_bias", [](In x) { return linear_gelu(x[0], x[1], Var()); },
-                   {{40, 64}, {96, 64}});
-  const RunResult fused = run([](In x) { return linear_gelu(x[0], x[1], x[2]); }, shapes, true, true);
-  const RunResult plain = run([](In x) { return gelu(linear(x[0], x[1], x[2])); }, shapes, false, true);
+  const std::vector<Shape> shapes{{3, 29, 96}, {64, 96}, {64}};
+  expect_identical("gelu_linear", [](In x) { return gelu_linear(x[0], x[1], x[2]); }, shapes);
+  expect_identical("gelu_linear_no_bias", [](In x) { return gelu_linear(x[0], x[1], Var()); },
+                   {{40, 96}, {64, 96}});
+  const RunResult fused = run([](In x) { return gelu_linear(x[0], x[1], x[2]); }, shapes, true, true);
+  const RunResult plain = run([](In x) { return linear(gelu(x[0]), x[1], x[2]); }, shapes, false, true);
   for (size_t i = 0; i < fused.v.size(); ++i)
     EXPECT_EQ(0, std::memcmp(fused.v[i].data(), plain.v[i].data(), 4 * fused.v[i].size())) << i;
 }

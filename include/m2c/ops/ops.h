@@ -111,7 +111,7 @@ class Bf16WeightCache {
 // when the caller drops it); a leaf, or a tensor another closure saved, keeps its fp32 tensor.
 // Ops consuming the same value share one copy. relu then keeps a bit per element (y > 0)
 // instead of its output, attention recomputes its softmax weights in the backward and
-// linear_gelu its GELU input (each the same computation on the same values: the same bits).
+// gelu_linear its GELU output (each the same computation on the same values: the same bits).
 // On by default; thread-local, like precision().
 bool saved_bf16();
 class SavedBf16Scope {  // sets saved_bf16() on this thread for its lifetime (nestable)
@@ -137,10 +137,10 @@ SavedBf16Stats saved_bf16_stats();
 Var matmul(const Var& a, const Var& b);
 // x (..., in) @ W^T + b: W (out, in) in PyTorch's layout, b (out) or undefined -> (..., out).
 Var linear(const Var& x, const Var& w, const Var& b);
-// gelu(linear(x, w, b)), the same bits. Under saved_bf16() the backward recomputes the linear's
-// output (the same product of the same saved x and weight) for GELU's derivative instead of
-// keeping it in fp32: the widest activation of a transformer MLP (4 C per token) is not kept.
-Var linear_gelu(const Var& x, const Var& w, const Var& b);
+// linear(gelu(z), w, b), the same bits. Under saved_bf16() it keeps z (which GELU's derivative
+// needs anyway) and not gelu(z): the backward recomputes gelu(z) (element-wise, the same bits)
+// for the weight gradient, so a transformer MLP keeps one 4 C-wide activation per token, not two.
+Var gelu_linear(const Var& z, const Var& w, const Var& b);
 
 // ---- reductions (reduce.cpp) ----
 Var sum(const Var& a);   // total, 0-d
