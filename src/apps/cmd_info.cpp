@@ -26,7 +26,14 @@ int cmd_info(const std::vector<std::string>& argv) {
 #endif
   const char* build_type = M2C_BUILD_TYPE;
   std::printf("build type: %s, compiler: %s\n", *build_type ? build_type : "(none)", compiler);
-  std::printf("threads: %d (OMP_NUM_THREADS / --threads)\n", num_threads());
+  const CpuBudget cpus = cpu_budget();
+  std::printf("threads: %d (default: the CPUs this process may use: %d in its affinity mask", num_threads(),
+              cpus.affinity);
+  if (cpus.quota)
+    std::printf(", cgroup quota %.2f CPUs", *cpus.quota);
+  else
+    std::printf(", no cgroup CPU quota");
+  std::printf(" -> %d; OMP_NUM_THREADS or --threads override it)\n", cpus.threads);
   std::printf("eigen: %d.%d.%d, SIMD: %s\n", EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION,
               EIGEN_MINOR_VERSION, Eigen::SimdInstructionSetsInUse());
 #ifdef M2C_HAVE_OPENMP

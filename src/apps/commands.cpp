@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
 
 namespace m2c::apps {
 
@@ -55,6 +56,7 @@ std::string main_usage() {
 }
 
 int run_cli(int argc, char** argv) {
+  use_cpu_budget();  // threads: the CPUs this process may use, unless OMP_NUM_THREADS says
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty() || args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
     std::fputs(main_usage().c_str(), stdout);

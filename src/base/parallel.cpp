@@ -1,11 +1,111 @@
 // OpenMP thread-count control; a serial fallback when built without OpenMP.
 #include "m2c/base/parallel.h"
 
+#include <sched.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
 #ifdef M2C_HAVE_OPENMP
 #include <omp.h>
 #endif
 
 namespace m2c {
+
+namespace {
+
+std::optional<std::string> read_file(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) return std::nullopt;
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+int affinity_cpus() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  if (sched_getaffinity(0, sizeof set, &set) != 0) return 1;
+  return std::max(1, CPU_COUNT(&set));
+}
+
+// The tightest CPU quota of this process's cgroup and its ancestors (v2), or of its v1 cpu
+// controller's cgroup.
+std::optional<double> cgroup_quota() {
+  const auto self = read_file("/proc/self/cgroup");
+  if (!self) return std::nullopt;
+  std::optional<double> best;
+  auto take = [&](std::optional<double> q) {
+    if (q && (!best || *q < *best)) best = q;
+  };
+  std::istringstream lines(*self);
+  for (std::string line; std::getline(lines, line);) {
+    // "hierarchy-id:controllers:path"
+    const size_t a = line.find(':'), b = a == std::string::npos ? a : line.find(':', a + 1);
+    if (b == std::string::npos) continue;
+    const std::string ctrl = line.substr(a + 1, b - a - 1), path = line.substr(b + 1);
+    if (line.compare(0, a, "0") == 0 && ctrl.empty()) {  // v2: walk up to the root
+      for (std::string p = path;; p = p.substr(0, p.find_last_of('/'))) {
+        if (const auto t = read_file("/sys/fs/cgroup" + p + "/cpu.max")) take(detail::parse_cpu_max(*t));
+        if (p.empty() || p == "/") break;
+      }
+      continue;
+    }
+    std::istringstream cs(ctrl);
+    bool cpu = false;
+    for (std::string c; std::getline(cs, c, ',');) cpu = cpu || c == "cpu";
+    if (!cpu) continue;
+    for (const char* mount : {"/sys/fs/cgroup/cpu", "/sys/fs/cgroup/cpu,cpuacct"}) {
+      const std::string dir = std::string(mount) + (path == "/" ? "" : path);
+      const auto q = read_file(dir + "/cpu.cfs_quota_us"), per = read_file(dir + "/cpu.cfs_period_us");
+      if (q && per) {
+        take(detail::parse_cfs_quota(*q, *per));
+        break;
+      }
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+std::optional<double> detail::parse_cpu_max(const std::string& text) {
+  std::istringstream in(text);
+  std::string quota;
+  double period = 0;
+  if (!(in >> quota >> period) || quota == "max" || period <= 0) return std::nullopt;
+  char* end = nullptr;
+  const double q = std::strtod(quota.c_str(), &end);
+  if (end == quota.c_str() || q <= 0) return std::nullopt;
+  return q / period;
+}
+
+std::optional<double> detail::parse_cfs_quota(const std::string& quota_us, const std::string& period_us) {
+  char* end = nullptr;
+  const double q = std::strtod(quota_us.c_str(), &end);
+  if (end == quota_us.c_str() || q <= 0) return std::nullopt;  // -1: no limit
+  const double p = std::strtod(period_us.c_str(), &end);
+  if (end == period_us.c_str() || p <= 0) return std::nullopt;
+  return q / p;
+}
+
+CpuBudget cpu_budget() {
+  CpuBudget b;
+  b.affinity = affinity_cpus();
+  b.quota = cgroup_quota();
+  b.threads = b.affinity;
+  if (b.quota) b.threads = std::min(b.threads, std::max(1, static_cast<int>(std::floor(*b.quota))));
+  return b;
+}
+
+void use_cpu_budget() {
+  const char* env = std::getenv("OMP_NUM_THREADS");
+  if (env && *env) return;
+  set_num_threads(cpu_budget().threads);
+}
 
 int num_threads() {
 #ifdef M2C_HAVE_OPENMP

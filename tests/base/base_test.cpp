@@ -1,10 +1,12 @@
 // Tests of the base layer: error formatting, the RNG's determinism and state round trip.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "m2c/base/error.h"
 #include "m2c/base/log.h"
+#include "m2c/base/parallel.h"
 #include "m2c/base/rng.h"
 
 namespace m2c {
@@ -86,4 +88,32 @@ TEST(Log, FormatDuration) {
   EXPECT_EQ(format_duration(NAN), "?");
 }
 
+}  // namespace m2c
+
+namespace m2c {
+namespace {
+
+TEST(CpuBudget, ParsesCgroupQuotas) {
+  EXPECT_FALSE(detail::parse_cpu_max("max 100000\n"));
+  EXPECT_DOUBLE_EQ(*detail::parse_cpu_max("150000 100000\n"), 1.5);
+  EXPECT_DOUBLE_EQ(*detail::parse_cpu_max("50000 100000"), 0.5);
+  EXPECT_FALSE(detail::parse_cpu_max(""));
+  EXPECT_FALSE(detail::parse_cpu_max("garbage"));
+  EXPECT_FALSE(detail::parse_cfs_quota("-1\n", "100000\n"));
+  EXPECT_DOUBLE_EQ(*detail::parse_cfs_quota("200000\n", "100000\n"), 2.0);
+  EXPECT_FALSE(detail::parse_cfs_quota("300000", "0"));
+}
+
+// The budget never exceeds the affinity mask nor the quota, and is at least 1.
+TEST(CpuBudget, IsWithinAffinityAndQuota) {
+  const CpuBudget b = cpu_budget();
+  EXPECT_GE(b.affinity, 1);
+  EXPECT_GE(b.threads, 1);
+  EXPECT_LE(b.threads, b.affinity);
+  if (b.quota) {
+    EXPECT_LE(b.threads, std::max(1.0, std::floor(*b.quota)));
+  }
+}
+
+}  // namespace
 }  // namespace m2c

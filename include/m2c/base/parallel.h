@@ -3,12 +3,34 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
+#include <string>
 
 namespace m2c {
 
 int num_threads();            // threads OpenMP loops will use
 void set_num_threads(int n);  // n <= 0: leave the OpenMP default (OMP_NUM_THREADS or cores)
 bool in_parallel_region();
+
+// The CPUs this process may run on: the CPUs of its affinity mask (sched_getaffinity), capped by
+// its cgroup's CPU quota (cgroup v2 cpu.max of its cgroup and every ancestor, or v1
+// cpu.cfs_quota_us / cpu.cfs_period_us), rounded down, at least 1.
+struct CpuBudget {
+  int affinity = 1;              // CPUs in the affinity mask
+  std::optional<double> quota;   // the cgroup's limit in CPUs, if it has one
+  int threads = 1;               // min(affinity, floor(quota)), >= 1
+};
+CpuBudget cpu_budget();
+// Sets the default thread count to cpu_budget().threads unless OMP_NUM_THREADS is set (a
+// --threads option or a config's threads set later still wins). Called by the executables' main.
+void use_cpu_budget();
+
+namespace detail {
+// cgroup v2 cpu.max ("max 100000" or "<quota> <period>"): the limit in CPUs, none for "max".
+std::optional<double> parse_cpu_max(const std::string& text);
+// cgroup v1: cpu.cfs_quota_us (-1: none) over cpu.cfs_period_us.
+std::optional<double> parse_cfs_quota(const std::string& quota_us, const std::string& period_us);
+}  // namespace detail
 
 }  // namespace m2c
 
