@@ -6,7 +6,8 @@
 // (m2c, PyTorch passive, PyTorch active) R times, interleaved, so a drift of the machine's speed
 // hits both sides alike; the speed ratio reported is the median of the per-round ratios, and
 // every round's numbers are listed. --precision bf16 times train.precision bf16 (bf16 products,
-// weights converted once per step) against PyTorch under --autocast bf16.
+// weights converted once per step) against PyTorch under --autocast bf16. --contend N keeps N
+// busy-loop processes running beside both (a shared machine's load, issue 20).
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -135,6 +136,9 @@ int bench_train_step(const std::vector<std::string>& argv) {
       .option("precision", "fp32|bf16",
               "products in fp32, or bf16 with fp32 sums (train.precision); PyTorch then runs under "
               "bf16 autocast", false, "fp32")
+      .option("contend", "N",
+              "N busy-loop processes run beside the whole benchmark, m2c's and PyTorch's steps alike "
+              "(0: a quiet machine)", false, "0")
       .flag("compare-torch", "also run the PyTorch script (tuned environment) and print the ratios");
   if (!a.parse(argv)) {
     std::printf("%s", a.usage().c_str());
@@ -148,6 +152,8 @@ int bench_train_step(const std::vector<std::string>& argv) {
   const int rounds = a.get_int("rounds");
   M2C_CHECK(threads >= 1 && steps >= 1 && warmup >= 0 && rounds >= 1,
             "train-step: bad --threads/--steps/--warmup/--rounds");
+  const int contend = a.get_int("contend");
+  const Contenders busy(contend);  // before any OpenMP region: it forks
   set_num_threads(threads);
   const std::string precision = a.get("precision");
   const bool bf16 = ops::precision_from_name(precision, "train-step: --precision") == tensor::Precision::bf16;
@@ -186,6 +192,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
   r["size"] = size;
   r["batch"] = s.batch;
   r["threads"] = threads;
+  r["contend"] = contend;
   r["precision"] = precision;
   r["params"] = nn::param_count(ps);
   r["steps"] = steps;

@@ -8,7 +8,8 @@ median of the per-round ratios (PyTorch ms / m2c ms: > 1 means m2c is faster), t
 ratios, and both peak RSS figures. Needs python3-torch (tools/run with M2C_WITH_BENCH=1).
 
   bench/speed_table.py [--bench build/m2c_bench] [--rounds 3] [--models gpt,pose_vqvae,m2c]
-                       [--sizes tiny,small,full] [--precisions fp32,bf16] [--threads 2] [--json F]
+                       [--sizes tiny,small,full] [--precisions fp32,bf16] [--threads 2] [--contend N]
+                       [--json F]
 """
 import argparse
 import json
@@ -21,10 +22,10 @@ def steps_for(size):
     return {"tiny": 10, "small": 5, "full": 3}[size]
 
 
-def run_cell(bench, model, size, precision, rounds, threads):
+def run_cell(bench, model, size, precision, rounds, threads, contend):
     cmd = [bench, "train-step", "--model", model, "--size", size, "--precision", precision,
            "--threads", str(threads), "--steps", str(steps_for(size)), "--rounds", str(rounds),
-           "--compare-torch"]
+           "--contend", str(contend), "--compare-torch"]
     t0 = time.time()
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     line = [l for l in out.splitlines() if l.startswith("{")][-1]
@@ -41,13 +42,15 @@ def main():
     ap.add_argument("--sizes", default="tiny,small,full")
     ap.add_argument("--precisions", default="fp32,bf16")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--contend", type=int, default=0,
+                    help="busy-loop processes beside every cell (m2c_bench train-step --contend)")
     ap.add_argument("--json", default="", help="also write every cell's bench output to this file")
     a = ap.parse_args()
     cells = []
     for model in a.models.split(","):
         for size in a.sizes.split(","):
             for precision in a.precisions.split(","):
-                r = run_cell(a.bench, model, size, precision, a.rounds, a.threads)
+                r = run_cell(a.bench, model, size, precision, a.rounds, a.threads, a.contend)
                 cells.append(r)
                 print(f"# {model} {size} {precision}: m2c {r['ms_per_step_median']:.1f} ms, "
                       f"torch {r.get('torch_ms_per_step_median', float('nan')):.1f} ms, "
