@@ -47,7 +47,7 @@ struct Options {
 double torch_ms(const Shape& s, const char* dtype, int reps) {
   char cmd[1400];
   std::snprintf(cmd, sizeof cmd,
-                "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=%d "
+                "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE -u GOMP_SPINCOUNT OMP_NUM_THREADS=%d "
                 "/usr/bin/python3 -c \"import torch,time\n"
                 "torch.set_num_threads(%d)\n"
                 "M,N,K,ta,tb,R=%ld,%ld,%ld,%d,%d,%d\n"
@@ -121,7 +121,7 @@ void time_shape(const Shape& s, const Options& o) {
     // numpy passes a transposed view to BLAS as a transpose flag, so the variants match.
     char cmd[1024];
     std::snprintf(cmd, sizeof cmd,
-                  "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OPENBLAS_NUM_THREADS=%d "
+                  "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE -u GOMP_SPINCOUNT OPENBLAS_NUM_THREADS=%d "
                   "OMP_NUM_THREADS=%d /usr/bin/python3 -c \"import numpy as np,time\n"
                   "M,N,K,ta,tb,R=%ld,%ld,%ld,%d,%d,%d\n"
                   "r=np.random.default_rng(1)\n"

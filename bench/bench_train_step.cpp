@@ -94,7 +94,7 @@ nlohmann::json run_torch(const Setup& s, int threads, int steps, int batch_overr
                           const char* wait_policy, bool bf16) {
   const std::string dir = torch_script_dir();
   std::ostringstream cmd;
-  cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OMP_NUM_THREADS=" << threads
+  cmd << "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE -u GOMP_SPINCOUNT OMP_NUM_THREADS=" << threads
       << " OPENBLAS_NUM_THREADS=" << threads << " OMP_WAIT_POLICY=" << wait_policy;
   const char* tc = "/usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4";
   if (FILE* f = std::fopen(tc, "rb")) {
@@ -197,6 +197,7 @@ int bench_train_step(const std::vector<std::string>& argv) {
   r["params"] = nn::param_count(ps);
   r["steps"] = steps;
   r["omp_wait_policy"] = std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default";
+  r["gomp_spincount"] = std::getenv("GOMP_SPINCOUNT") ? std::getenv("GOMP_SPINCOUNT") : "default";
   if (compare) {
     M2C_CHECK(std::filesystem::is_regular_file(torch_script_dir() + s.torch_script),
               "--compare-torch needs the PyTorch scripts of ../shared/bench beside the source tree ('",

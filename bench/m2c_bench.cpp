@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "bench.h"
+#include "m2c/base/parallel.h"
 #include "m2c/base/error.h"
 
 namespace m2c::bench {
@@ -49,6 +50,7 @@ static const std::vector<Bench>& benches() {
 }  // namespace m2c::bench
 
 int main(int argc, char** argv) {
+  m2c::bound_openmp_spin(argv);  // as the m2c executable: the figures are what a user gets
   using namespace m2c::bench;
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty() || args[0] == "--help") {

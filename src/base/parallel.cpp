@@ -2,6 +2,7 @@
 #include "m2c/base/parallel.h"
 
 #include <sched.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -99,6 +100,15 @@ CpuBudget cpu_budget() {
   b.threads = b.affinity;
   if (b.quota) b.threads = std::min(b.threads, std::max(1, static_cast<int>(std::floor(*b.quota))));
   return b;
+}
+
+void bound_openmp_spin(char** argv) {
+  const char* policy = std::getenv("OMP_WAIT_POLICY");
+  const char* spin = std::getenv("GOMP_SPINCOUNT");
+  if ((policy && *policy) || (spin && *spin) || !argv || !argv[0]) return;
+  if (setenv("GOMP_SPINCOUNT", kSpinCount, 1) != 0) return;
+  execv("/proc/self/exe", argv);
+  unsetenv("GOMP_SPINCOUNT");  // exec failed: run as is
 }
 
 void use_cpu_budget() {

@@ -24,7 +24,6 @@
 #include <cstring>
 #include <memory>
 #include <string>
-#include <thread>
 #include <tuple>
 #include <utility>
 #include <vector>
@@ -686,13 +685,25 @@ struct Counters {
   }
 };
 
+// Waits until counter >= target: a bounded spin (kWaitSpins pauses, about 30 us at this
+// machine's 32 ns per pause), then asleep on the counter (a futex), woken by the finishing task's
+// notify. On a shared machine the task we wait for may sit on a descheduled thread; a waiter that
+// kept spinning would hold the core that thread needs.
+constexpr int kWaitSpins = 1024;
 inline void wait_until(const std::atomic<int64_t>& counter, int64_t target) {
-  for (int spins = 0; counter.load(std::memory_order_acquire) < target; ++spins) {
-    if (spins < 4096)
-      _mm_pause();
-    else
-      std::this_thread::yield();  // the thread we wait for may be descheduled
+  for (int spins = 0; spins < kWaitSpins; ++spins) {
+    if (counter.load(std::memory_order_acquire) >= target) return;
+    _mm_pause();
   }
+  for (int64_t v = counter.load(std::memory_order_acquire); v < target;
+       v = counter.load(std::memory_order_acquire))
+    counter.wait(v, std::memory_order_acquire);
+}
+
+// Marks one task of a counter done and wakes its waiters.
+inline void finish_task(std::atomic<int64_t>& counter) {
+  counter.fetch_add(1, std::memory_order_release);
+  counter.notify_all();
 }
 
 // Block b's columns and task counts.
@@ -836,14 +847,14 @@ void gemm_worker(GemmJob& j, int nt) {
     if (u < bi.pack_tasks) {
       if (b >= 2) wait_until(j.computed[b - 2], block_info(j, b - 2, nt).tiles);
       run_pack(j, bi, b, u);
-      j.packed[b].fetch_add(1, std::memory_order_release);
+      finish_task(j.packed[b]);
     } else {
       wait_until(j.packed[b], bi.pack_tasks);
       if (j.bf16)
         run_tile<true>(j, bi, b, u - bi.pack_tasks, Ap);
       else
         run_tile<false>(j, bi, b, u - bi.pack_tasks, Ap);
-      j.computed[b].fetch_add(1, std::memory_order_release);
+      finish_task(j.computed[b]);
     }
   }
 }

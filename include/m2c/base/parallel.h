@@ -25,6 +25,14 @@ CpuBudget cpu_budget();
 // --threads option or a config's threads set later still wins). Called by the executables' main.
 void use_cpu_budget();
 
+// OpenMP's idle threads spin for a few milliseconds (libgomp's default) before they sleep; on a
+// shared machine they then hold the cores that the threads with the work need. When neither
+// OMP_WAIT_POLICY nor GOMP_SPINCOUNT is set, this re-executes the program (same argv, pid and
+// fds) with GOMP_SPINCOUNT=kSpinCount, a bounded spin of a few microseconds, since libgomp reads
+// them only at start-up. Call first thing in main; returns if exec fails or nothing to do.
+inline constexpr const char* kSpinCount = "1000";
+void bound_openmp_spin(char** argv);
+
 namespace detail {
 // cgroup v2 cpu.max ("max 100000" or "<quota> <period>"): the limit in CPUs, none for "max".
 std::optional<double> parse_cpu_max(const std::string& text);
