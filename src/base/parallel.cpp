@@ -50,7 +50,8 @@ std::optional<double> cgroup_quota() {
     const std::string ctrl = line.substr(a + 1, b - a - 1), path = line.substr(b + 1);
     if (line.compare(0, a, "0") == 0 && ctrl.empty()) {  // v2: walk up to the root
       for (std::string p = path;; p = p.substr(0, p.find_last_of('/'))) {
-        if (const auto t = read_file("/sys/fs/cgroup" + p + "/cpu.max")) take(detail::parse_cpu_max(*t));
+        if (const auto t = read_file("/sys/fs/cgroup" + p + "/cpu.max"))
+          take(detail::parse_cpu_max(*t));
         if (p.empty() || p == "/") break;
       }
       continue;
@@ -61,7 +62,8 @@ std::optional<double> cgroup_quota() {
     if (!cpu) continue;
     for (const char* mount : {"/sys/fs/cgroup/cpu", "/sys/fs/cgroup/cpu,cpuacct"}) {
       const std::string dir = std::string(mount) + (path == "/" ? "" : path);
-      const auto q = read_file(dir + "/cpu.cfs_quota_us"), per = read_file(dir + "/cpu.cfs_period_us");
+      const auto q = read_file(dir + "/cpu.cfs_quota_us"),
+                 per = read_file(dir + "/cpu.cfs_period_us");
       if (q && per) {
         take(detail::parse_cfs_quota(*q, *per));
         break;
@@ -84,7 +86,8 @@ std::optional<double> detail::parse_cpu_max(const std::string& text) {
   return q / period;
 }
 
-std::optional<double> detail::parse_cfs_quota(const std::string& quota_us, const std::string& period_us) {
+std::optional<double> detail::parse_cfs_quota(const std::string& quota_us,
+                                              const std::string& period_us) {
   char* end = nullptr;
   const double q = std::strtod(quota_us.c_str(), &end);
   if (end == quota_us.c_str() || q <= 0) return std::nullopt;  // -1: no limit

@@ -71,13 +71,9 @@ void softmax_row_backward_scalar(float* r, const float* p, int64_t n) {
 // The least x whose expf is a normal float (expf(-87.33) = 1.2e-38 = FLT_MIN).
 constexpr float kExpNormalMin = -87.33f;
 
-inline __mmask16 lanes(int64_t left) {
-  return left >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << left) - 1);
-}
-
 // The same two rows in 16-lane vectors: libmvec's expf and lane-wise sums (a fixed order, so
-// deterministic, but not the scalar form's bits), weights below FLT_MIN flushed to 0. Used by the bf16 path only, so fp32 keeps its
-// bits; the products around it round to bf16 anyway.
+// deterministic, but not the scalar form's bits), weights below FLT_MIN flushed to 0. Used by the
+// bf16 path only, so fp32 keeps its bits; the products around it round to bf16 anyway.
 void softmax_row_vec(float* row, const float* mrow, int64_t n) {
   const float ninf = -std::numeric_limits<float>::infinity();
   __m512 vmax = _mm512_set1_ps(ninf);

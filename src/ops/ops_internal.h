@@ -35,6 +35,13 @@ using tensor::IndexTensor;
 using tensor::Shape;
 using tensor::Tensor;
 
+#if M2C_MVEC
+// The lanes of a 16-float vector that lie in the first `left` elements (all 16 if left >= 16).
+inline __mmask16 lanes(int64_t left) {
+  return left >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << left) - 1);
+}
+#endif
+
 // Element-wise loops run in parallel above this many elements (each iteration writes its own
 // output element, so results do not depend on the thread count).
 constexpr int64_t kParallelElems = 1 << 15;

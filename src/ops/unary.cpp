@@ -156,7 +156,7 @@ void for_each_lane_group(int64_t n, Body body) {
   for (int64_t b = 0; b < nb; ++b) {
     const int64_t end = std::min(n, (b + 1) * kGeluBlock);
     for (int64_t i = b * kGeluBlock; i < end; i += 16)
-      body(i, end - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (end - i)) - 1));
+      body(i, lanes(end - i));
   }
 }
 

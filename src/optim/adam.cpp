@@ -34,16 +34,12 @@ void Adam::zero_grad() const { nn::zero_grad(params_); }
 
 namespace {
 
-// Adam's per-element coefficients for one parameter tensor.
-struct AdamCoef {
-  float decay, wd, b1, omb1, b2, omb2, bc2_sqrt, eps, neg_step;
-  bool l2, dec;  // L2 weight decay added to the gradient / decoupled (AdamW) decay of p
-};
+using detail::AdamScalars;
 
 // One element, torch 1.13's operation order. The two FMAs are the contractions GCC made of the
 // earlier plain-expression loop (-march=native), written out so the vector path below gives the
 // same bits: m = m b1 + (1 - b1) g and v = v b2 + (1 - b2) g g, each one FMA.
-inline void adam_element(float& p, float g, float& m, float& v, const AdamCoef& c) {
+inline void adam_element(float& p, float g, float& m, float& v, const AdamScalars& c) {
   if (c.dec) p = p * c.decay;
   const float gj = c.l2 ? std::fma(c.wd, p, g) : g;
   m = std::fma(m, c.b1, c.omb1 * gj);
@@ -55,7 +51,7 @@ inline void adam_element(float& p, float g, float& m, float& v, const AdamCoef& 
 // Elements [lo, hi): 16 lanes at a time with the operations of adam_element (IEEE mul, add, div,
 // sqrt and fma are exact-rounded per lane, so the bits are those of the scalar form).
 void adam_range(float* p, const float* g, float* m, float* v, int64_t lo, int64_t hi,
-                const AdamCoef& c) {
+                const AdamScalars& c) {
 #if defined(__AVX512F__)
   const __m512 decay = _mm512_set1_ps(c.decay), wd = _mm512_set1_ps(c.wd);
   const __m512 b1 = _mm512_set1_ps(c.b1), omb1 = _mm512_set1_ps(c.omb1);
@@ -85,20 +81,17 @@ void adam_range(float* p, const float* g, float* m, float* v, int64_t lo, int64_
 
 void detail::adam_update_scalar(float* p, const float* g, float* m, float* v, int64_t n,
                                 const AdamScalars& s) {
-  const AdamCoef c{s.decay, s.wd,       s.b1,  s.omb1, s.b2, s.omb2, s.bc2_sqrt,
-                   s.eps,   s.neg_step, s.l2,  s.dec};
-  for (int64_t j = 0; j < n; ++j) adam_element(p[j], g[j], m[j], v[j], c);
+  for (int64_t j = 0; j < n; ++j) adam_element(p[j], g[j], m[j], v[j], s);
 }
 
 void detail::adam_update(float* p, const float* g, float* m, float* v, int64_t n,
                          const AdamScalars& s) {
-  const AdamCoef c{s.decay, s.wd,       s.b1,  s.omb1, s.b2, s.omb2, s.bc2_sqrt,
-                   s.eps,   s.neg_step, s.l2,  s.dec};
   constexpr int64_t kBlock = 1 << 14;  // elements per parallel task (a multiple of 16)
   const int64_t nb = (n + kBlock - 1) / kBlock;
   // p, g, m, v: (n) element-wise; blocks are independent.
   M2C_PARALLEL_FOR_IF(n > (1 << 15))
-  for (int64_t b = 0; b < nb; ++b) adam_range(p, g, m, v, b * kBlock, std::min(n, (b + 1) * kBlock), c);
+  for (int64_t b = 0; b < nb; ++b)
+    adam_range(p, g, m, v, b * kBlock, std::min(n, (b + 1) * kBlock), s);
 }
 
 void Adam::step() {

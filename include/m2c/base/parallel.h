@@ -16,9 +16,9 @@ bool in_parallel_region();
 // its cgroup's CPU quota (cgroup v2 cpu.max of its cgroup and every ancestor, or v1
 // cpu.cfs_quota_us / cpu.cfs_period_us), rounded down, at least 1.
 struct CpuBudget {
-  int affinity = 1;              // CPUs in the affinity mask
-  std::optional<double> quota;   // the cgroup's limit in CPUs, if it has one
-  int threads = 1;               // min(affinity, floor(quota)), >= 1
+  int affinity = 1;             // CPUs in the affinity mask
+  std::optional<double> quota;  // the cgroup's limit in CPUs, if it has one
+  int threads = 1;              // min(affinity, floor(quota)), >= 1
 };
 CpuBudget cpu_budget();
 // Sets the default thread count to cpu_budget().threads unless OMP_NUM_THREADS is set (a
@@ -28,8 +28,9 @@ void use_cpu_budget();
 // OpenMP's idle threads spin for a few milliseconds (libgomp's default) before they sleep; on a
 // shared machine they then hold the cores that the threads with the work need. When neither
 // OMP_WAIT_POLICY nor GOMP_SPINCOUNT is set, this re-executes the program (same argv, pid and
-// fds) with GOMP_SPINCOUNT=kSpinCount, a bounded spin of a few microseconds, since libgomp reads
-// them only at start-up. Call first thing in main; returns if exec fails or nothing to do.
+// fds) with GOMP_SPINCOUNT=kSpinCount, a spin of about 30 us (32 ns per pause here), since
+// libgomp reads them only at start-up. Call first thing in main; returns if exec fails or
+// there is nothing to do.
 inline constexpr const char* kSpinCount = "1000";
 void bound_openmp_spin(char** argv);
 
