@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "m2c/base/error.h"
+#include "m2c/base/rng.h"
 #include "m2c/ops/ops.h"
 
 namespace m2c::models {
@@ -16,6 +17,23 @@ float kl_weight(const GptConfig& c, int64_t step, int64_t total_steps) {
   const double ramp = static_cast<double>(c.kl_anneal_frac) * static_cast<double>(total_steps);
   if (ramp <= 0.0) return c.kl_max_weight;
   return static_cast<float>(c.kl_max_weight * std::min(1.0, static_cast<double>(step) / ramp));
+}
+
+void add_code_noise(GptBatch& b, double p, uint64_t key, const GptConfig& c) {
+  M2C_CHECK(p >= 0.0 && p < 1.0, "add_code_noise: probability ", p, " outside [0, 1)");
+  check_same_shape(b.x_up.shape(), b.x_down.shape(), "add_code_noise");
+  M2C_CHECK(b.x_up.shape().size() == 2, "add_code_noise: x_up must be (B, t)");
+  const int64_t B = b.x_up.shape()[0], t = b.x_up.shape()[1];
+  const int64_t s0 = b.shard.active() ? b.shard.sample0 : 0;
+  const uint64_t vocab[2] = {static_cast<uint64_t>(c.vocab_up), static_cast<uint64_t>(c.vocab_down)};
+  int64_t* x[2] = {b.x_up.data(), b.x_down.data()};
+  for (int k = 0; k < 2; ++k)
+    for (int64_t i = 0; i < B; ++i)
+      for (int64_t j = 0; j < t; ++j) {
+        const auto n = static_cast<uint64_t>(((s0 + i) * 2 + k) * t + j);
+        if (counter_uniform(key, 2 * n) >= p) continue;
+        x[k][i * t + j] = static_cast<int64_t>(mix64(key ^ mix64(2 * n + 1)) % vocab[k]);
+      }
 }
 
 static Var tril_mask(int bs) {

@@ -307,6 +307,8 @@ class GptTask : public Task {
     const float w = g.res_sampling ? models::kl_weight(g, info.step, info.total_steps) : 1.f;
     models::GptBatch gb = batch(train_, idx);
     gb.shard = info.shard;  // dropout counters and residual-sampling noise by global sample
+    if (cfg_.gpt_data.code_noise > 0.f)
+      models::add_code_noise(gb, cfg_.gpt_data.code_noise, rng.next_u64(), cfg_.model.smgpt);
     models::GptOutput out = model_.smgpt->forward(gb, rng, w);
     return {out.losses.total, drop_total(out.losses)};
   }

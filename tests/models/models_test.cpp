@@ -1,5 +1,6 @@
 // Models: the registry and configs, weights files (type and shape checks, EMA state round
-// trip), bad input, code-usage statistics, the KL annealing schedule and sampling helpers.
+// trip), bad input, code-usage statistics, the KL annealing schedule, word dropout on the input
+// codes and sampling helpers.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -220,6 +221,60 @@ TEST(KlAnnealing, LinearRampThenConstantAndTotal) {
     EXPECT_NEAR(o.losses.term("total"), o.losses.term("ce_up") + o.losses.term("ce_down") + w * o.losses.term("kl"),
                 1e-5);
   }
+}
+
+TEST(CodeNoise, ReplacesInputsAtTheRateAndShardsAgree) {
+  GptConfig c;
+  c.vocab_up = 512;
+  c.vocab_down = 7;
+  const int64_t B = 40, t = 28;
+  auto make = [&](int64_t b0, int64_t n) {
+    GptBatch b;
+    std::vector<int64_t> up(n * t), down(n * t);
+    for (int64_t i = 0; i < n * t; ++i) {
+      up[i] = (b0 * t + i) % 512;
+      down[i] = (b0 * t + i) % 7;
+    }
+    b.x_up = IndexTensor(Shape{n, t}, up);
+    b.x_down = IndexTensor(Shape{n, t}, down);
+    b.y_up = IndexTensor(Shape{n, t}, up);
+    b.y_down = IndexTensor(Shape{n, t}, down);
+    return b;
+  };
+  const GptBatch clean = make(0, B);
+  GptBatch whole = make(0, B);
+  add_code_noise(whole, 0.0, 77, c);  // p = 0 changes nothing
+  for (int64_t i = 0; i < B * t; ++i) ASSERT_EQ(whole.x_up.data()[i], clean.x_up.data()[i]);
+
+  add_code_noise(whole, 0.3, 77, c);
+  int64_t changed_up = 0, out_of_range = 0;
+  for (int64_t i = 0; i < B * t; ++i) {
+    changed_up += whole.x_up.data()[i] != clean.x_up.data()[i];
+    out_of_range += whole.x_down.data()[i] < 0 || whole.x_down.data()[i] >= 7;
+    ASSERT_EQ(whole.y_up.data()[i], clean.y_up.data()[i]);  // targets are never touched
+    ASSERT_EQ(whole.y_down.data()[i], clean.y_down.data()[i]);
+  }
+  EXPECT_EQ(out_of_range, 0);
+  // 1120 draws at p = 0.3 (a random code equals the old one with p 1/512): 336 +- 15 expected
+  EXPECT_NEAR(static_cast<double>(changed_up) / static_cast<double>(B * t), 0.3 * 511.0 / 512.0, 0.05);
+
+  GptBatch other_key = make(0, B);
+  add_code_noise(other_key, 0.3, 78, c);
+  int64_t same = 0;
+  for (int64_t i = 0; i < B * t; ++i) same += other_key.x_up.data()[i] == whole.x_up.data()[i];
+  EXPECT_LT(same, B * t);  // the key is the step's: another step corrupts other codes
+
+  // a shard (samples 10..24 of the 40) gets exactly the whole batch's replacements
+  GptBatch shard = make(10, 15);
+  shard.shard.sample0 = 10;
+  shard.shard.global = B;
+  shard.shard.owned = 15;
+  add_code_noise(shard, 0.3, 77, c);
+  for (int64_t i = 0; i < 15 * t; ++i) {
+    ASSERT_EQ(shard.x_up.data()[i], whole.x_up.data()[10 * t + i]);
+    ASSERT_EQ(shard.x_down.data()[i], whole.x_down.data()[10 * t + i]);
+  }
+  EXPECT_NE(error_of([&] { add_code_noise(whole, 1.0, 1, c); }).find("outside [0, 1)"), std::string::npos);
 }
 
 TEST(ResidualSampling, LogvarInitSetsTheStartingScaleOfZ) {

@@ -90,6 +90,12 @@ struct GptBatch {
   Shard shard{};
 };
 
+// Word dropout on the input codes (data.code_noise): each input up/down code of b, never a
+// target, is replaced with probability p by a code drawn uniformly from [0, vocab). The draws are
+// keyed by (key, global sample, stream, position), so a data-parallel shard (b.shard) replaces
+// exactly the codes the whole batch would.
+void add_code_noise(GptBatch& b, double p, uint64_t key, const GptConfig& c);
+
 struct GptOutput {
   Losses losses;  // total, ce_up, ce_down (+ kl, w_kl)
   Var logits_up, logits_down;  // (B, t, V)

@@ -74,6 +74,7 @@ struct GptDataConfig {
   std::string m2c_run;         // required with model.music_entry "codes"
   bool new_norm = false;       // dense entry: z-score the features with train-split statistics
   float norm_min_std = 1e-6f;
+  float code_noise = 0.f;      // training only: P(an input pose code is replaced by a random one)
   template <class V>
   void fields(V& v) {
     source_fields(v, source);
@@ -83,6 +84,9 @@ struct GptDataConfig {
     v(m2c_run, "m2c_run", "", "run dir of the frozen M2C (music_entry codes)");
     v(new_norm, "new_norm", "", "dense music entry: z-score features by the train split (paper eq. 1)");
     v(norm_min_std, "norm_min_std", "(0,inf)", "floor of a dimension's std for new_norm");
+    v(code_noise, "code_noise", "[0,1)",
+      "training only: each input up/down pose code (not the targets) is replaced by a uniformly random "
+      "code with this probability (word dropout; 0: Bailando)");
   }
 };
 
