@@ -59,8 +59,10 @@ inline int thread_index() {
 // here so a backward that outlives the cache still has it.
 struct WeightOperand {
   const float* f32 = nullptr;
-  std::shared_ptr<const std::vector<uint16_t>> h;
-  tensor::GemmIn in() const { return h ? tensor::GemmIn(h->data()) : tensor::GemmIn(f32); }
+  std::shared_ptr<const Tensor> h;  // bf16 values, two per float of storage
+  tensor::GemmIn in() const {
+    return h ? tensor::GemmIn(reinterpret_cast<const uint16_t*>(h->data())) : tensor::GemmIn(f32);
+  }
 };
 WeightOperand weight_operand(const Tensor& w, tensor::Precision p);
 

@@ -54,7 +54,8 @@ SavedBf16Stats& detail::saved_bf16_counts() { return t_saved_stats; }
 struct Bf16WeightCache::Impl {
   struct Entry {
     Tensor source;  // keeps the buffer alive: no other tensor can take its address
-    std::shared_ptr<const std::vector<uint16_t>> h;
+    std::shared_ptr<const Tensor> h;  // the bf16 copy, two values per float of storage
+    int64_t numel = 0;
   };
   std::unordered_map<const float*, Entry> by_ptr;
 };
@@ -72,10 +73,12 @@ Bf16WeightCache::~Bf16WeightCache() {
 struct Bf16WeightAccess {
   static detail::WeightOperand get(Bf16WeightCache& c, const Tensor& w) {
     auto& e = c.impl_->by_ptr[w.data()];
-    if (!e.h || static_cast<int64_t>(e.h->size()) != w.numel()) {
-      auto h = std::make_shared<std::vector<uint16_t>>(static_cast<size_t>(w.numel()));
-      tensor::to_bf16_as_packed(w.data(), h->data(), w.numel());
-      e = {w, std::move(h)};
+    if (!e.h || e.numel != w.numel()) {
+      // From the tensor pool, uninitialised: the next step's cache reuses the blocks this one
+      // frees, where a fresh zero-filled vector per weight and step cost a memset and page faults.
+      auto h = std::make_shared<Tensor>(Tensor::empty(Shape{(w.numel() + 1) / 2}));
+      tensor::to_bf16_as_packed(w.data(), reinterpret_cast<uint16_t*>(h->data()), w.numel());
+      e = {w, std::move(h), w.numel()};
       ++c.conversions_;
       c.bytes_ += 2 * w.numel();
     }
