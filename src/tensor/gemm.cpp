@@ -474,7 +474,12 @@ M2C_BF16_TARGET void pack_pairs_t(const Src& s, int64_t r0, int rows, int64_t k0
   decltype(s.row(0)) row[16];
   for (int i = 0; i < rows; ++i) row[i] = s.row(r0 + i);
   const __mmask16 wm = lane_mask(width);
+  // Each step reads 32 values from each of up to 16 rows; their segments kPf steps ahead are
+  // prefetched (16 row streams at once are more than the hardware prefetcher follows).
+  constexpr int64_t kPf = 4;
   for (int64_t p = 0; p < kcp; p += 16) {
+    if (p + 16 * kPf < kcp)
+      for (int i = 0; i < rows; ++i) row[i].prefetch(k0 + 2 * (p + 16 * kPf), 32);
     const int left = clamp_lanes(ke - 2 * p);
     const __mmask16 m0 = lane_mask(left), m1 = lane_mask(left - 16);
     __m512 r[16];
