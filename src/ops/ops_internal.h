@@ -57,12 +57,16 @@ inline int thread_index() {
 // The weight operand of a product at precision p: w's floats, or (bf16, with an
 // ops::Bf16WeightCache alive on this thread and the bf16 kernel available) its bf16 copy, held
 // here so a backward that outlives the cache still has it.
+// x's n values as a bf16 copy (tensor::to_bf16_as_packed, two values per float of storage), in
+// a pooled tensor; and such a copy as a GEMM operand.
+std::shared_ptr<const Tensor> bf16_copy(const float* x, int64_t n);
+inline tensor::GemmIn bf16_operand(const Tensor& packed) {
+  return tensor::GemmIn(reinterpret_cast<const uint16_t*>(packed.data()));
+}
 struct WeightOperand {
   const float* f32 = nullptr;
-  std::shared_ptr<const Tensor> h;  // bf16 values, two per float of storage
-  tensor::GemmIn in() const {
-    return h ? tensor::GemmIn(reinterpret_cast<const uint16_t*>(h->data())) : tensor::GemmIn(f32);
-  }
+  std::shared_ptr<const Tensor> h;  // the bf16 copy
+  tensor::GemmIn in() const { return h ? bf16_operand(*h) : tensor::GemmIn(f32); }
 };
 WeightOperand weight_operand(const Tensor& w, tensor::Precision p);
 
@@ -76,7 +80,7 @@ struct SavedOperand {
   Tensor f32;                      // undefined when h is set
   std::shared_ptr<const Tensor> h;
   tensor::GemmIn in() const {
-    return h ? tensor::GemmIn(reinterpret_cast<const uint16_t*>(h->data())) : tensor::GemmIn(f32.data());
+    return h ? bf16_operand(*h) : tensor::GemmIn(f32.data());
   }
 };
 // x's saved form for an op running at precision p.

@@ -54,8 +54,7 @@ SavedBf16Stats& detail::saved_bf16_counts() { return t_saved_stats; }
 struct Bf16WeightCache::Impl {
   struct Entry {
     Tensor source;  // keeps the buffer alive: no other tensor can take its address
-    std::shared_ptr<const Tensor> h;  // the bf16 copy, two values per float of storage
-    int64_t numel = 0;
+    std::shared_ptr<const Tensor> h;  // its bf16 copy
   };
   std::unordered_map<const float*, Entry> by_ptr;
 };
@@ -73,12 +72,8 @@ Bf16WeightCache::~Bf16WeightCache() {
 struct Bf16WeightAccess {
   static detail::WeightOperand get(Bf16WeightCache& c, const Tensor& w) {
     auto& e = c.impl_->by_ptr[w.data()];
-    if (!e.h || e.numel != w.numel()) {
-      // From the tensor pool, uninitialised: the next step's cache reuses the blocks this one
-      // frees, where a fresh zero-filled vector per weight and step cost a memset and page faults.
-      auto h = std::make_shared<Tensor>(Tensor::empty(Shape{(w.numel() + 1) / 2}));
-      tensor::to_bf16_as_packed(w.data(), reinterpret_cast<uint16_t*>(h->data()), w.numel());
-      e = {w, std::move(h), w.numel()};
+    if (!e.h || e.source.numel() != w.numel()) {
+      e = {w, detail::bf16_copy(w.data(), w.numel())};
       ++c.conversions_;
       c.bytes_ += 2 * w.numel();
     }
@@ -87,6 +82,14 @@ struct Bf16WeightAccess {
 };
 
 namespace detail {
+
+// Uninitialised from the tensor pool: the next step reuses the blocks this one frees (a fresh
+// zero-filled buffer per weight and step cost a memset and page faults).
+std::shared_ptr<const Tensor> bf16_copy(const float* x, int64_t n) {
+  auto c = std::make_shared<Tensor>(Tensor::empty(Shape{(n + 1) / 2}));
+  tensor::to_bf16_as_packed(x, reinterpret_cast<uint16_t*>(c->data()), n);
+  return c;
+}
 
 WeightOperand weight_operand(const Tensor& w, tensor::Precision p) {
   if (p != tensor::Precision::bf16 || t_cache == nullptr || !tensor::bf16_gemm_available())
@@ -116,9 +119,7 @@ SavedOperand save_operand(const Var& x, tensor::Precision p) {
   // An op result is not written after its op returned (its consumers' closures rely on that),
   // so a live copy of the same live buffer still holds its values.
   if (!h || e.source.lock() != t.storage() || e.offset != t.offset() || e.numel != t.numel()) {
-    auto c = std::make_shared<Tensor>(Tensor::empty(Shape{(t.numel() + 1) / 2}));
-    tensor::to_bf16_as_packed(t.data(), reinterpret_cast<uint16_t*>(c->data()), t.numel());
-    h = c;
+    h = bf16_copy(t.data(), t.numel());
     e = {t.storage(), t.offset(), t.numel(), h};
     ++t_saved_stats.copies;
     t_saved_stats.bytes += 2 * t.numel();
