@@ -288,7 +288,13 @@ RigOutput solve(const Pose& p, double floor, const std::array<double, 2>& arc) {
     solve_leg(s, root, tgt[s], Rh, knee);
     put(out.aa, 1 + s, log_map(mul(transpose(R0), Rh)));
     put(out.aa, 4 + s, {knee, 0, 0});
-    put(out.aa, 7 + s, log_map(mul(transpose(mul(Rh, rot_x(knee))), foot[s])));
+    // Plantarflexion stops near 55 degrees: past kPlantarMax (softly) the foot follows the shin,
+    // its toes rising about the ankle (a kick's raised leg with a level foot would go beyond).
+    const Mat3 shin = mul(Rh, rot_x(knee));
+    const double plantar = log_map(mul(transpose(shin), foot[s]))[0];
+    constexpr double kPlantarMax = 0.95, kSoft = 0.02;
+    const double over = kSoft * std::log1p(std::exp((plantar - kPlantarMax) / kSoft));
+    put(out.aa, 7 + s, log_map(mul(transpose(shin), mul(foot[s], rot_x(-over)))));
   }
 
   // Spine: bend, side bend and twist spread over belly, spine and chest; head over neck + head.

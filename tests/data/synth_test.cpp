@@ -34,7 +34,7 @@ namespace {
 using Json = nlohmann::json;
 using m2c::testing::scratch_dir;
 
-// One default corpus (4 genres x 3 songs x 20 s, 3 dancers, 3 choreographies), seed 7.
+// One default corpus (4 genres x 6 songs x 20 s, 3 dancers, 6 choreographies), seed 7.
 class SynthCorpus : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -63,14 +63,14 @@ TEST_F(SynthCorpus, LayoutSplitsAndTiming) {
   std::printf("[synth] default corpus written in %.2f s (limit 60 s)\n", seconds_);
   EXPECT_LT(seconds_, 60.0);
   EXPECT_EQ(summary_.songs, 24);
-  EXPECT_EQ(summary_.sequences, 144);
+  EXPECT_EQ(summary_.sequences, 432);
   EXPECT_TRUE((*info_)["synthetic"].get<bool>());
   const AistSplits s = read_aist_splits(*dir_);
-  EXPECT_EQ(s.train_all.size(), 120u);
+  EXPECT_EQ(s.train_all.size(), 360u);
   EXPECT_EQ(s.test.size(), 8u);
   EXPECT_EQ(s.val.size(), 8u);
   ASSERT_EQ(s.ignore.size(), 1u);
-  EXPECT_EQ(s.train().size(), 119u);  // the ignored name (written with trailing blanks) is removed
+  EXPECT_EQ(s.train().size(), 359u);  // the ignored name (written with trailing blanks) is removed
   // Crossmodal like AIST++: no test/val song appears in train.
   std::set<std::string> train_music;
   for (const auto& n : s.train_all) train_music.insert(music_id_of(n));

@@ -217,8 +217,10 @@ std::string tiny(const std::string& name) { return std::string(M2C_SOURCE_DIR) +
 TEST(DistTrain, PoseVqvaeTwoRanksEqualsOneProcessAndResumesWithAnyRanks) {
   const std::string root = testing::scratch_dir("dist_pose");
   const std::string cfg = tiny("pose_vqvae.json");
-  // 28 windows, batch 9: batches 9, 9, 9, 1 (shards 5 + 4; the last one 1 + stand-in).
-  const std::vector<std::string> sets = {"data.cache=" + synth_cache(), "train.epochs=1", "train.batch_size=9",
+  // 28 windows at stride 40 (pinned: the tiny config's own stride is sized for the demo corpus),
+  // batch 9: batches 9, 9, 9, 1 (shards 5 + 4; the last one 1 + stand-in).
+  const std::vector<std::string> sets = {"data.cache=" + synth_cache(), "data.windows.stride=40",
+                                         "train.epochs=1", "train.batch_size=9",
                                          "train.log_every=1", "train.val_batches=2"};
   train(0, cfg, sets, root + "/one");
   ASSERT_EQ(metric_lines(root + "/one").size(), 5u) << "expected 4 steps + 1 validation";
@@ -258,10 +260,13 @@ TEST(DistTrain, SmGptTwoRanksEqualsOneProcess) {
   const std::string root = testing::scratch_dir("dist_smgpt");
   // Frozen inputs: the tiny pose VQ-VAE (stage 1 is enough for codes) and the tiny M2C, 2 steps each.
   const std::string cache = "data.cache=" + synth_cache();
-  train(0, tiny("pose_vqvae.json"), {cache, "train.max_steps=2"}, root + "/pose");
+  train(0, tiny("pose_vqvae.json"), {cache, "data.windows.stride=40", "train.max_steps=2"}, root + "/pose");
   train(0, tiny("m2c.json"), {cache, "train.max_steps=2"}, root + "/m2c");
+  // The window stride and lr are pinned: the bounds below were measured with them, and Adam's
+  // rounding-level step differences scale with lr (the tiny config's own are sized for the demo).
   const std::vector<std::string> sets = {cache, "data.pose_vqvae_run=" + root + "/pose",
-                                         "data.m2c_run=" + root + "/m2c", "train.epochs=1",
+                                         "data.m2c_run=" + root + "/m2c", "data.windows.stride=8",
+                                         "train.optim.lr=3e-4", "train.epochs=1",
                                          "train.batch_size=7", "train.max_steps=6", "train.log_every=1",
                                          "train.val_batches=2",
                                          // Bailando's window bound keeps the epoch within max_steps,

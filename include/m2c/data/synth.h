@@ -38,7 +38,7 @@ struct SynthConfig {
   int songs_per_genre = 6;
   double seconds = 20.0;
   int dancers_per_genre = 3;
-  int choreos_per_song = 2;
+  int choreos_per_song = 6;
   int sample_rate = 30720;
   int fps = 60;
   double dancer_noise = 0.02;       // rad, smooth per-dancer wobble
