@@ -125,6 +125,9 @@ double softmin(double x, double y, double tau) {
   return m - tau * std::log1p(std::exp(-std::fabs(x - y) / tau));
 }
 
+// Smooth max(0, x - at) (softplus of width k): how far x is past a limit.
+double soft_excess(double x, double at, double k) { return k * std::log1p(std::exp((x - at) / k)); }
+
 void put(std::array<double, 72>& aa, int j, const Vec3& v) {
   for (int c = 0; c < 3; ++c) aa[static_cast<size_t>(j * 3 + c)] = v[c];
 }
@@ -275,8 +278,7 @@ RigOutput solve(const Pose& p, double floor, const std::array<double, 2>& arc) {
     solve_leg(s, root, target[s], Rh, knee);
     const Mat3 shin = mul(Rh, rot_x(knee));
     const double dorsi = -log_map(mul(transpose(shin), F[s]))[0];
-    const double k = 0.05,
-                 heel = k * std::log1p(std::exp((dorsi - 0.5) / k));  // ~max(0, dorsi - 0.5)
+    const double heel = soft_excess(dorsi, 0.5, 0.05);
     foot[s] = mul(F[s], rot_x(heel));
     tgt[s] = {target[s][0], floor - mul(foot[s], leg(s).toe)[1] + p[kFh + s], target[s][2]};
   }
@@ -292,8 +294,7 @@ RigOutput solve(const Pose& p, double floor, const std::array<double, 2>& arc) {
     // its toes rising about the ankle (a kick's raised leg with a level foot would go beyond).
     const Mat3 shin = mul(Rh, rot_x(knee));
     const double plantar = log_map(mul(transpose(shin), foot[s]))[0];
-    constexpr double kPlantarMax = 0.95, kSoft = 0.02;
-    const double over = kSoft * std::log1p(std::exp((plantar - kPlantarMax) / kSoft));
+    const double over = soft_excess(plantar, /*kPlantarMax=*/0.95, 0.02);
     put(out.aa, 7 + s, log_map(mul(transpose(shin), mul(foot[s], rot_x(-over)))));
   }
 

@@ -54,15 +54,16 @@ inline int thread_index() {
 #endif
 }
 
-// The weight operand of a product at precision p: w's floats, or (bf16, with an
-// ops::Bf16WeightCache alive on this thread and the bf16 kernel available) its bf16 copy, held
-// here so a backward that outlives the cache still has it.
 // x's n values as a bf16 copy (tensor::to_bf16_as_packed, two values per float of storage), in
 // a pooled tensor; and such a copy as a GEMM operand.
 std::shared_ptr<const Tensor> bf16_copy(const float* x, int64_t n);
 inline tensor::GemmIn bf16_operand(const Tensor& packed) {
   return tensor::GemmIn(reinterpret_cast<const uint16_t*>(packed.data()));
 }
+
+// The weight operand of a product at precision p: w's floats, or (bf16, with an
+// ops::Bf16WeightCache alive on this thread and the bf16 kernel available) its bf16 copy, held
+// here so a backward that outlives the cache still has it.
 struct WeightOperand {
   const float* f32 = nullptr;
   std::shared_ptr<const Tensor> h;  // the bf16 copy
