@@ -158,7 +158,8 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
   const Tensor x = batch.motion;
   const bool train = training();
   PoseVqvaeOutput out;
-  out.motion = Tensor::zeros(x.shape());
+  const bool want_motion = !batch.losses_only;
+  if (want_motion) out.motion = Tensor::zeros(x.shape());
   struct Half {
     HalfVqvae* m;
     const int* joints;
@@ -196,12 +197,12 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
         out.losses.add(p + ".dk", mt.dk);
       }
       out.losses.add(p + ".pn", mt.prenorm);
-      put_joints(out.motion, nct_to_ntc(y.data()), h.joints, h.n);
+      if (want_motion) put_joints(out.motion, nct_to_ntc(y.data()), h.joints, h.n);
       (std::string(h.name) == "up" ? out.codes_up : out.codes_down) = q.codes;
     }
     out.losses.total = ops::mul_scalar(total, 0.5f);
   } else {
-    {  // up: eval, no gradient, loss unused
+    if (want_motion) {  // up: eval, no gradient, loss unused
       autograd::NoGradGuard ng;
       const Tensor xu = ntc_to_nct(take_joints(x, kSmplUp, 15));
       EmaCodebook::Result q = up_.bottleneck.forward(up_.encoder.forward(Var(xu)), false, nullptr);
@@ -220,7 +221,7 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
       EmaCodebook::Result q = down_.bottleneck.forward(down_.encoder.forward(Var(xz)), false, nullptr);
       zq = q.z_q;
       out.codes_down = q.codes;
-      y_main = down_.decoder.forward(zq).data();
+      if (want_motion) y_main = down_.decoder.forward(zq).data();
     }
     const Var v = down_.decoder_root->forward(zq);  // (B, 3, T)
     const Var tgt(ops::slice(Var(xd), 1, 0, 3).data());
@@ -229,6 +230,10 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
     out.losses.total = ops::add(rec, ops::mul_scalar(acc, cfg_.acc));
     out.losses.add("down.recons", rec.item());
     out.losses.add("down.acceleration", acc.item());
+    if (!want_motion) {
+      out.losses.terms.insert(out.losses.terms.begin(), {"total", out.losses.total.item()});
+      return out;
+    }
     const int64_t B = y_main.dim(0), T = y_main.dim(2);
     for (int64_t b = 0; b < B; ++b)
       std::memcpy(y_main.data() + b * 27 * T, v.data().data() + b * 3 * T, 3 * T * sizeof(float));

@@ -87,7 +87,7 @@ class PoseVqvaeTask : public Task {
 
   StepOutput train_step(std::span<const int64_t> idx, const StepInfo& info, Rng& rng) override {
     model_.train();
-    models::PoseBatch pb{batch(train_, idx), info.shard};
+    models::PoseBatch pb{batch(train_, idx), info.shard, /*losses_only=*/true};
     models::PoseVqvaeOutput out = model_.pose_vqvae->forward(pb, rng);
     return {out.losses.total, drop_total(out.losses)};
   }
@@ -97,7 +97,7 @@ class PoseVqvaeTask : public Task {
   LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& shard, Rng& rng) override {
     autograd::NoGradGuard g;
     model_.eval();
-    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(val_, idx), shard}, rng);
+    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(val_, idx), shard, /*losses_only=*/true}, rng);
     model_.train();
     return with_loss(out.losses);
   }

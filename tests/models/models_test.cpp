@@ -153,6 +153,44 @@ TEST(Weights, Stage1IntoStage2AndEmaStateRoundTrip) {
             st.at("vqvae_up.bottleneck.level_blocks.0.k_sum").bytes);
 }
 
+// losses_only (the trainer's steps) skips what feeds no loss; the losses, every gradient and the
+// EMA codebook state must be exactly those of the full forward, in both stages.
+TEST(PoseVqvae, LossesOnlyForwardIsTheFullForwardsLossesAndGradients) {
+  for (int stage : {1, 2}) {
+    ModelConfig c = tiny("pose_vqvae");
+    c.pose_vqvae.stage = stage;
+    struct Run {
+      std::vector<std::pair<std::string, double>> terms;
+      std::vector<std::vector<float>> grads;
+      std::map<std::string, io::NdArray> ema;
+      bool has_motion;
+    };
+    auto run = [&](bool losses_only) {
+      Rng init(21), data(22), drop(23);
+      Model m = create_model(c, init);
+      m.train();
+      const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
+      m.pose_vqvae->forward(PoseBatch{motion}, drop);  // initialise the codebooks from data
+      PoseVqvaeOutput out = m.pose_vqvae->forward(PoseBatch{motion, {}, losses_only}, drop);
+      out.losses.total.backward();
+      Run r{out.losses.terms, {}, m.extra_state(), out.motion.defined()};
+      for (const auto& pr : m.params())
+        if (pr.var.grad().defined()) r.grads.push_back(pr.var.grad().to_vector());
+      return r;
+    };
+    const Run full = run(false), lean = run(true);
+    SCOPED_TRACE("stage " + std::to_string(stage));
+    EXPECT_TRUE(full.has_motion);
+    EXPECT_FALSE(lean.has_motion);
+    EXPECT_EQ(lean.terms, full.terms);
+    ASSERT_EQ(lean.grads.size(), full.grads.size());
+    ASSERT_FALSE(full.grads.empty());
+    for (size_t i = 0; i < full.grads.size(); ++i) EXPECT_EQ(lean.grads[i], full.grads[i]) << "param " << i;
+    ASSERT_EQ(lean.ema.size(), full.ema.size());
+    for (const auto& [k, v] : full.ema) EXPECT_EQ(lean.ema.at(k).bytes, v.bytes) << k;
+  }
+}
+
 TEST(BadInput, ShapesAndLengths) {
   Rng rng(4);
   Model p = create_model(tiny("pose_vqvae"), rng);

@@ -110,6 +110,10 @@ struct HalfVqvae {
 struct PoseBatch {
   Tensor motion;  // (B, T, 72), T a multiple of hop
   Shard shard{};  // data parallel: the EMA updates use the global batch (see EmaCodebook)
+  // Only the losses are wanted (training and validation steps). Stage 2 then skips the frozen
+  // parts that feed no loss (the up half and the main down decoder): the losses, the gradients
+  // and the EMA state are the same; `motion` and `codes_up` are left undefined.
+  bool losses_only = false;
 };
 
 struct PoseVqvaeOutput {
