@@ -28,16 +28,8 @@ int cmd_encode(const std::vector<std::string>& argv) {
   const generate::PoseCoder coder(args.get("run"));
   const models::PoseCodes pc = coder.encode(a.to_f32(), a.shape[0]);
   const int64_t L = pc.up.numel();
-  io::NdArray c;
-  c.dtype = io::DType::kI64;
-  c.shape = {2, L};
-  c.bytes.resize(static_cast<size_t>(2 * L * 8));
-  auto* p = reinterpret_cast<int64_t*>(c.bytes.data());
-  for (int64_t i = 0; i < L; ++i) {
-    p[i] = pc.up.data()[i];
-    p[L + i] = pc.down.data()[i];
-  }
-  io::write_npy(args.get("codes"), c);
+  generate::write_codes(args.get("codes"), std::vector<int64_t>(pc.up.data(), pc.up.data() + L),
+                        std::vector<int64_t>(pc.down.data(), pc.down.data() + L));
   std::printf("%s: 2 x %lld codes (hop %lld) of %lld frames\n", args.get("codes").c_str(),
               static_cast<long long>(L), static_cast<long long>(coder.hop()),
               static_cast<long long>(a.shape[0]));
@@ -54,16 +46,10 @@ int cmd_decode(const std::vector<std::string>& argv) {
     return 0;
   }
   const std::string in = args.get("codes");
-  const io::NdArray a = io::read_npy(in);
-  M2C_CHECK(a.ndim() == 2 && a.shape[0] == 2 && a.shape[1] >= 1 &&
-                (a.dtype == io::DType::kI64 || a.dtype == io::DType::kI32),
-            "'", in, "': expected integer codes of shape (2, L), got ", io::dtype_name(a.dtype), " ",
-            a.shape_str());
-  const std::vector<int64_t> v = a.to_i64();
-  const int64_t L = a.shape[1];
+  auto [up, down] = generate::read_codes(in);
+  const auto L = static_cast<int64_t>(up.size());
   const generate::PoseCoder coder(args.get("run"));
-  const models::PoseCodes pc{tensor::IndexTensor({1, L}, std::vector<int64_t>(v.begin(), v.begin() + L)),
-                             tensor::IndexTensor({1, L}, std::vector<int64_t>(v.begin() + L, v.end()))};
+  const models::PoseCodes pc{tensor::IndexTensor({1, L}, std::move(up)), tensor::IndexTensor({1, L}, std::move(down))};
   int64_t T = 0;
   const std::vector<float> j = coder.decode(pc, &T);
   io::write_npy_f32(args.get("out"), {T, 24, 3}, j.data());

@@ -212,4 +212,23 @@ std::vector<float> music_features_from_npy(const std::string& path, int64_t n_fe
   return a.to_f32();
 }
 
+void write_codes(const std::string& path, const std::vector<int64_t>& up, const std::vector<int64_t>& down) {
+  M2C_CHECK(up.size() == down.size() && !up.empty(), "write_codes '", path, "': ", up.size(), " up and ",
+            down.size(), " down codes; need the same positive number");
+  std::vector<int64_t> v(up);
+  v.insert(v.end(), down.begin(), down.end());
+  io::write_npy(path, io::make_i64({2, static_cast<int64_t>(up.size())}, v.data()));
+}
+
+std::pair<std::vector<int64_t>, std::vector<int64_t>> read_codes(const std::string& path) {
+  const io::NdArray a = io::read_npy(path);
+  M2C_CHECK(a.ndim() == 2 && a.shape[0] == 2 && a.shape[1] >= 1 &&
+                (a.dtype == io::DType::kI64 || a.dtype == io::DType::kI32),
+            "'", path, "': expected integer codes of shape (2, L), got ", io::dtype_name(a.dtype), " ",
+            a.shape_str());
+  const std::vector<int64_t> v = a.to_i64();
+  const auto L = static_cast<std::ptrdiff_t>(a.shape[1]);
+  return {std::vector<int64_t>(v.begin(), v.begin() + L), std::vector<int64_t>(v.begin() + L, v.end())};
+}
+
 }  // namespace m2c::generate

@@ -169,23 +169,20 @@ std::vector<float> NdArray::to_f32() const { return convert<float>(*this); }
 std::vector<double> NdArray::to_f64() const { return convert<double>(*this); }
 std::vector<int64_t> NdArray::to_i64() const { return convert<int64_t>(*this); }
 
-NdArray make_f32(std::vector<int64_t> shape, const float* data) {
+namespace {
+NdArray make_array(DType t, std::vector<int64_t> shape, const void* data) {
   NdArray a;
-  a.dtype = DType::kF32;
+  a.dtype = t;
   a.shape = std::move(shape);
-  a.bytes.resize(static_cast<size_t>(a.numel()) * 4);
+  a.bytes.resize(static_cast<size_t>(a.numel() * dtype_size(t)));
   if (!a.bytes.empty()) std::memcpy(a.bytes.data(), data, a.bytes.size());
   return a;
 }
+}  // namespace
 
-NdArray make_f64(std::vector<int64_t> shape, const double* data) {
-  NdArray a;
-  a.dtype = DType::kF64;
-  a.shape = std::move(shape);
-  a.bytes.resize(static_cast<size_t>(a.numel()) * 8);
-  if (!a.bytes.empty()) std::memcpy(a.bytes.data(), data, a.bytes.size());
-  return a;
-}
+NdArray make_f32(std::vector<int64_t> shape, const float* data) { return make_array(DType::kF32, std::move(shape), data); }
+NdArray make_f64(std::vector<int64_t> shape, const double* data) { return make_array(DType::kF64, std::move(shape), data); }
+NdArray make_i64(std::vector<int64_t> shape, const int64_t* data) { return make_array(DType::kI64, std::move(shape), data); }
 
 void byteswap(NdArray& a) {
   const int64_t es = dtype_size(a.dtype);

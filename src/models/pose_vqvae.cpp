@@ -212,7 +212,16 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
     const Tensor xd = ntc_to_nct(take_joints(x, kSmplDown, 9));  // (B, 27, T)
     Var zq;
     Tensor y_main;
-    {
+    if (batch.down_codes.defined()) {
+      const auto& dc = batch.down_codes;
+      M2C_CHECK(dc.shape().size() == 2 && dc.shape()[0] == x.dim(0) && dc.shape()[1] == x.dim(1) / cfg_.hop(),
+                "pose_vqvae.forward: down_codes ", dc.shape().str(), " do not match the motion ", x.shape().str(),
+                " (need (B, T / ", cfg_.hop(), "))");
+      autograd::NoGradGuard ng;
+      zq = Var(down_.bottleneck.decode(dc));
+      out.codes_down = dc;
+      if (want_motion) y_main = down_.decoder.forward(zq).data();
+    } else {
       autograd::NoGradGuard ng;
       Tensor xz = xd.clone();
       const int64_t B = xz.dim(0), T = xz.dim(2);
@@ -249,13 +258,19 @@ PoseCodes PoseVqvae::encode(const Tensor& motion) const {
   PoseCodes c;
   const Tensor xu = ntc_to_nct(take_joints(motion, kSmplUp, 15));
   c.up = up_.bottleneck.encode(up_.encoder.forward(Var(xu)).data());
+  c.down = encode_down(motion);
+  return c;
+}
+
+IndexTensor PoseVqvae::encode_down(const Tensor& motion) const {
+  check_motion(motion, cfg_.hop(), "pose_vqvae.encode_down");
+  autograd::NoGradGuard ng;
   Tensor xd = ntc_to_nct(take_joints(motion, kSmplDown, 9));
   if (cfg_.stage == 2) {
     const int64_t B = xd.dim(0), T = xd.dim(2);
     for (int64_t b = 0; b < B; ++b) std::memset(xd.data() + b * 27 * T, 0, 3 * T * sizeof(float));
   }
-  c.down = down_.bottleneck.encode(down_.encoder.forward(Var(xd)).data());
-  return c;
+  return down_.bottleneck.encode(down_.encoder.forward(Var(xd)).data());
 }
 
 Tensor PoseVqvae::decode(const PoseCodes& codes) const {

@@ -15,6 +15,7 @@
 #include "m2c/base/rng.h"
 #include "m2c/data/cache.h"
 #include "m2c/data/genre.h"
+#include "m2c/generate/generate.h"
 #include "m2c/io/file.h"
 #include "m2c/io/npy.h"
 #include "m2c/models/m2c_vqvae.h"
@@ -145,6 +146,7 @@ void random_codes_row(const std::string& pose_run, const data::Cache& cache, con
 struct Reconstruction {
   std::string whole, body_gt_root, gt_body_root;  // prediction folders
   double r2_up = 0, r2_down = 0;
+  std::vector<PoseTokens> codes;  // the GT dances' codes
 };
 Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cache& cache,
                                    const std::vector<std::string>& seqs, const std::string& rows_dir) {
@@ -153,7 +155,7 @@ Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cach
   const motion::RootMode mode = pc.model.pose_vqvae.stage == 2 ? motion::RootMode::kVelocity : motion::RootMode::kZero;
   const int64_t hop = pc.model.pose_vqvae.hop();
   Reconstruction rec{rows_dir + "/gt_codes_decoded", rows_dir + "/decoded_body_gt_root",
-                     rows_dir + "/gt_body_decoded_root"};
+                     rows_dir + "/gt_body_decoded_root", 0, 0, {}};
   for (const auto* d : {&rec.whole, &rec.body_gt_root, &rec.gt_body_root}) io::make_dirs(*d);
   // Sums per (joint, axis) of the root-relative coordinates: x, x^2 of GT and (x - x^)^2.
   std::vector<double> sx(72, 0), sxx(72, 0), see(72, 0);
@@ -167,6 +169,8 @@ Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cach
     rep = motion::pad_with_last(rep, T, 72, Tp);
     const std::vector<float> rf(rep.begin(), rep.end());
     const models::PoseCodes codes = pose.pose_vqvae->encode(tensor::Tensor::from_data({1, Tp, 72}, rf.data()));
+    rec.codes.push_back({std::vector<int64_t>(codes.up.data(), codes.up.data() + codes.up.numel()),
+                         std::vector<int64_t>(codes.down.data(), codes.down.data() + codes.down.numel())});
     const tensor::Tensor dec = pose.pose_vqvae->decode(codes);  // (1, Tp, 72)
     const int64_t Td = dec.shape()[1];
     const std::vector<double> r(dec.data(), dec.data() + Td * 72);
@@ -294,6 +298,29 @@ MotionStats motion_stats(const std::vector<std::string>& files) {
     m.pair_diff = pd / static_cast<double>(pairs);
   }
   return m;
+}
+
+double distinct_ngrams(const std::vector<PoseTokens>& seqs, int n) {
+  M2C_CHECK(n >= 1, "distinct_ngrams: n must be >= 1, got ", n);
+  double sum = 0;
+  int64_t counted = 0;
+  for (const auto& [up, down] : seqs) {
+    M2C_CHECK(up.size() == down.size(), "distinct_ngrams: ", up.size(), " up and ", down.size(), " down codes");
+    const auto L = static_cast<int64_t>(up.size());
+    if (L < n) continue;
+    std::set<std::vector<int64_t>> grams;
+    for (int64_t t = 0; t + n <= L; ++t) {
+      std::vector<int64_t> g;
+      for (int64_t k = t; k < t + n; ++k) {
+        g.push_back(up[static_cast<size_t>(k)]);
+        g.push_back(down[static_cast<size_t>(k)]);
+      }
+      grams.insert(std::move(g));
+    }
+    sum += static_cast<double>(grams.size()) / static_cast<double>(L - n + 1);
+    ++counted;
+  }
+  return counted ? sum / static_cast<double>(counted) : NAN;
 }
 
 namespace {
@@ -439,6 +466,14 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   res.gt_motion = motion_stats(row_files(ev + "/rows/gt_test", test));
   res.model_motion = motion_stats(row_files(gen_dir, test));
   res.recon_motion = motion_stats(row_files(rec.whole, test));
+  auto generated_codes = [&](const std::string& dir) {
+    std::vector<PoseTokens> c;
+    for (const auto& s : test) c.push_back(generate::read_codes(generated_codes_path(dir, s)));
+    return c;
+  };
+  res.gt_distinct4 = distinct_ngrams(rec.codes, 4);
+  res.model_distinct4 = distinct_ngrams(generated_codes(gen_dir), 4);
+  if (sampled) res.sampled_distinct4 = distinct_ngrams(generated_codes(sampled_dir), 4);
   // The trained stages: report name, figure name, and their curves (read once).
   struct Trained {
     std::string name, fig;
@@ -655,21 +690,25 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   // What the dances look like: whether bodies move, where roots go, whether songs get one dance.
   {
     Table mt;
-    auto mrow = [&](const std::string& name, const MotionStats& m) {
+    auto mrow = [&](const std::string& name, const MotionStats& m, double distinct4) {
       mt.push_back({name, fmt(m.body_std, 4), fmt(m.body_std / res.gt_motion.body_std, 2), fmt(m.root_end_h, 3),
-                    fmt(m.root_end_v, 3), fmt(m.pair_diff, 4)});
+                    fmt(m.root_end_v, 3), fmt(m.pair_diff, 4), fmt(distinct4, 3)});
     };
-    mrow("GT test dances", res.gt_motion);
-    mrow("M2C + SM-GPT (trained, tiny)", res.model_motion);
-    mrow("(diagnostic) GT encoded + decoded", res.recon_motion);
-    if (sampled) mrow("(diagnostic) SM-GPT sampled at temperature " + fmt(cfg.sampled_temperature, 2), res.sampled_motion);
+    mrow("GT test dances", res.gt_motion, res.gt_distinct4);
+    mrow("M2C + SM-GPT (trained, tiny)", res.model_motion, res.model_distinct4);
+    mrow("(diagnostic) GT encoded + decoded", res.recon_motion, res.gt_distinct4);
+    if (sampled)
+      mrow("(diagnostic) SM-GPT sampled at temperature " + fmt(cfg.sampled_temperature, 2), res.sampled_motion,
+           res.sampled_distinct4);
     md << "## What the dances look like (SYNTHETIC, metres, first " << res.gt_motion.frames << " frames)\n\n"
        << markdown_table({"set", "body motion (std)", "× GT", "root end, horizontal", "root end, vertical",
-                          "difference between dances"},
+                          "difference between dances", "distinct 4-grams of codes"},
                          mt)
        << "\n*body motion*: mean temporal std of the root-relative joints; *root end*: mean distance of the last "
           "root from the first; *difference between dances*: mean absolute difference of the root-relative joints "
-          "of two dances of the test set (0: every song gets the same dance). The kinetic feature *e* of the "
+          "of two dances of the test set (0: every song gets the same dance); *distinct 4-grams of codes*: per "
+          "dance, the distinct 4-grams of its (up, down) pose-code pairs over all its 4-grams (1: nothing repeats; "
+          "a dance that loops a cycle of p codes has about p / L), the GT's from its encoding. The kinetic feature *e* of the "
           "protocol grows with the distance of every joint from the first root (Bailando's precedence bug, kept), "
           "so a root that drifts by tens of centimetres moves FID_k far more than the body does.\n\n";
     if (std::isfinite(res.gpt_last_kl))
@@ -741,10 +780,22 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   if (mm.body_std < 0.5 * gm.body_std)
     md << " The generated bodies move " << fmt(100.0 * mm.body_std / gm.body_std, 0)
        << " % as much as GT's (a GPT stuck on a few codes decodes to a nearly still pose).";
-  if (mm.root_end_v > 2 * gm.root_end_v || mm.root_end_h > 2 * gm.root_end_h)
+  if (mm.root_end_v > 2 * gm.root_end_v || mm.root_end_h > 2 * gm.root_end_h) {
+    const MotionStats& rm = res.recon_motion;
     md << " The generated roots end " << fmt(mm.root_end_h, 2) << " m / " << fmt(mm.root_end_v, 2)
        << " m (horizontal / vertical) from where they start, GT's " << fmt(gm.root_end_h, 2) << " m / "
-       << fmt(gm.root_end_v, 2) << " m: the root velocity decoded from such codes is biased and integrates to a drift.";
+       << fmt(gm.root_end_v, 2) << " m";
+    if (rm.root_end_h <= 1.5 * gm.root_end_h && rm.root_end_v <= 1.5 * gm.root_end_v)
+      md << "; decoded from the GT's own codes they end " << fmt(rm.root_end_h, 2) << " m / " << fmt(rm.root_end_v, 2)
+         << " m, so the drift comes from the code sequence the GPT chose, not from a biased root decoder";
+    else
+      md << ", and " << fmt(rm.root_end_h, 2) << " m / " << fmt(rm.root_end_v, 2)
+         << " m decoded from the GT's own codes: the root decoder's velocity is biased and integrates to a drift";
+    if (res.model_distinct4 < 0.5 * res.gt_distinct4)
+      md << " (greedy decoding loops: " << fmt(100.0 * res.model_distinct4, 0) << " % of its code 4-grams are distinct, "
+         << fmt(100.0 * res.gt_distinct4, 0) << " % of the GT's; a looped travel step carries the dancer away)";
+    md << ".";
+  }
   if (res.model.div_k > 1.5 * res.gt.div_k)
     md << " Its Div_k (" << fmt(res.model.div_k) << ", GT's " << fmt(res.gt.div_k)
        << ") is spread from the drifting roots, not varied dancing.";

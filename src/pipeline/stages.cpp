@@ -112,6 +112,10 @@ SynthData make_synth_data(const std::string& out, const data::SynthConfig& sc, i
   return d;
 }
 
+std::string generated_codes_path(const std::string& out_dir, const std::string& seq) {
+  return out_dir + "/codes/" + seq + ".npy";
+}
+
 std::vector<std::string> generate_split(const std::string& smgpt_run, const std::string& cache_dir,
                                         const std::string& split, const std::string& out_dir, uint64_t seed,
                                         const std::string& upstream_key, double temperature) {
@@ -119,8 +123,10 @@ std::vector<std::string> generate_split(const std::string& smgpt_run, const std:
   const data::Cache cache(cache_dir);
   const std::vector<std::string> seqs = cache.split(split);
   M2C_CHECK(!seqs.empty(), "generate: split '", split, "' of cache '", cache_dir, "' is empty");
+  // The dances, then their codes (out_dir/codes/<seq>.npy, which the evaluator does not read).
   std::vector<std::string> outs;
   for (const auto& s : seqs) outs.push_back(out_dir + "/" + s + ".npy");
+  for (const auto& s : seqs) outs.push_back(generated_codes_path(out_dir, s));
   // (greedy runs keep the key they had before sampling was an option)
   const std::string key = digest(upstream_key + "|gen|" + split + "|" + std::to_string(seed) +
                                  (temperature > 0 ? "|t=" + io::Json(temperature).dump() : ""));
@@ -129,7 +135,7 @@ std::vector<std::string> generate_split(const std::string& smgpt_run, const std:
     log_info("[generate] done earlier (", out_dir, "), reused");
     return seqs;
   }
-  io::make_dirs(out_dir);
+  io::make_dirs(out_dir + "/codes");
   const generate::Generator gen(smgpt_run);
   Progress bar("generate " + split, static_cast<int64_t>(seqs.size()));
   for (size_t i = 0; i < seqs.size(); ++i) {
@@ -144,6 +150,7 @@ std::vector<std::string> generate_split(const std::string& smgpt_run, const std:
     std::tie(o.seed_up, o.seed_down) = gen.gt_seed(gt.to_f32(), gt.shape[0]);
     const generate::Dance d = gen.generate(music, T7, o);
     io::write_npy_f32(outs[i], {d.frames, 24, 3}, d.joints.data());
+    generate::write_codes(generated_codes_path(out_dir, seqs[i]), d.up, d.down);
     bar.update(static_cast<int64_t>(i + 1), seqs[i]);
   }
   bar.finish();

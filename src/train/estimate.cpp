@@ -51,10 +51,12 @@ class RandomBatchStep {
                       : c.type() == "m2c"   ? c.model.m2c.window
                                             : c.pose_data.windows.window;
     batch_ = random_batch(c.model, c.train.batch_size, T, rng_);
+    if (c.type() == "pose_vqvae" && c.model.pose_vqvae.stage == 2)  // encoded once, as the trainer does
+      batch_.down_codes = m_.pose_vqvae->encode_down(batch_.x);
   }
   void step() {
     opt_->zero_grad();
-    random_batch_losses(m_, batch_, rng_).total.backward();
+    random_batch_losses(m_, batch_, rng_, /*as_trainer=*/true).total.backward();
     opt_->step();
   }
 
@@ -95,10 +97,15 @@ RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng
   return b;
 }
 
-models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng) {
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng, bool as_trainer) {
   if (b.type == "smgpt") return m.smgpt->forward(b.gpt, rng).losses;
   if (b.type == "m2c") return m.m2c->forward(b.x).losses;
-  return m.pose_vqvae->forward(models::PoseBatch{b.x}, rng).losses;
+  models::PoseBatch pb{b.x};
+  if (as_trainer) {
+    pb.losses_only = true;
+    pb.down_codes = b.down_codes;
+  }
+  return m.pose_vqvae->forward(pb, rng).losses;
 }
 
 int64_t aistpp_train_items(const RunConfig& c) {

@@ -79,6 +79,10 @@ class PoseVqvaeTask : public Task {
               " sequences)");
     log_info("pose_vqvae stage ", m.stage, ": ", train_.items.size(), " train windows, ",
              val_.items.size(), " val windows");
+    if (m.stage == 2) {  // the frozen encoder's codes of every window, once
+      encode_windows(train_);
+      encode_windows(val_);
+    }
   }
   std::string type() const override { return "pose_vqvae"; }
   nn::ParamList params() override { return model_.params(); }
@@ -87,7 +91,7 @@ class PoseVqvaeTask : public Task {
 
   StepOutput train_step(std::span<const int64_t> idx, const StepInfo& info, Rng& rng) override {
     model_.train();
-    models::PoseBatch pb{batch(train_, idx), info.shard, /*losses_only=*/true};
+    models::PoseBatch pb{batch(train_, idx), info.shard, /*losses_only=*/true, codes(train_, idx)};
     models::PoseVqvaeOutput out = model_.pose_vqvae->forward(pb, rng);
     return {out.losses.total, drop_total(out.losses)};
   }
@@ -97,7 +101,8 @@ class PoseVqvaeTask : public Task {
   LossTerms val_step_shard(std::span<const int64_t> idx, const models::Shard& shard, Rng& rng) override {
     autograd::NoGradGuard g;
     model_.eval();
-    models::PoseVqvaeOutput out = model_.pose_vqvae->forward({batch(val_, idx), shard, /*losses_only=*/true}, rng);
+    models::PoseVqvaeOutput out =
+        model_.pose_vqvae->forward({batch(val_, idx), shard, /*losses_only=*/true, codes(val_, idx)}, rng);
     model_.train();
     return with_loss(out.losses);
   }
@@ -108,7 +113,33 @@ class PoseVqvaeTask : public Task {
   struct Split {
     std::vector<std::vector<float>> seqs;
     std::vector<std::pair<int64_t, int64_t>> items;  // (sequence, start frame)
+    std::vector<int64_t> down_codes;                 // stage 2: (items, window / hop), else empty
   };
+  // Stage 2: the down codes of every window (the encoder is frozen and deterministic, so this is
+  // what each step would compute), in batches of 64 windows.
+  void encode_windows(Split& s) {
+    const int64_t L = cfg_.pose_data.windows.window / cfg_.model.pose_vqvae.hop();
+    const auto n = static_cast<int64_t>(s.items.size());
+    s.down_codes.resize(static_cast<size_t>(n * L));
+    std::vector<int64_t> idx;
+    for (int64_t i0 = 0; i0 < n; i0 += 64) {
+      idx.clear();
+      for (int64_t i = i0; i < std::min(n, i0 + 64); ++i) idx.push_back(i);
+      const IndexTensor c = model_.pose_vqvae->encode_down(batch(s, idx));
+      std::memcpy(s.down_codes.data() + i0 * L, c.data(), sizeof(int64_t) * static_cast<size_t>(c.numel()));
+    }
+  }
+  IndexTensor codes(const Split& s, std::span<const int64_t> idx) const {
+    if (s.down_codes.empty()) return {};
+    const int64_t L = cfg_.pose_data.windows.window / cfg_.model.pose_vqvae.hop();
+    std::vector<int64_t> c;
+    c.reserve(idx.size() * static_cast<size_t>(L));
+    for (int64_t i : idx) {
+      const int64_t* p = s.down_codes.data() + i * L;
+      c.insert(c.end(), p, p + L);
+    }
+    return IndexTensor({static_cast<int64_t>(idx.size()), L}, std::move(c));
+  }
   void load(const data::Cache& cache, const std::vector<std::string>& names, Split& s) {
     for (const auto& n : names) {
       int64_t T = 0;

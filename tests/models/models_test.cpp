@@ -171,7 +171,10 @@ TEST(PoseVqvae, LossesOnlyForwardIsTheFullForwardsLossesAndGradients) {
       m.train();
       const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
       m.pose_vqvae->forward(PoseBatch{motion}, drop);  // initialise the codebooks from data
-      PoseVqvaeOutput out = m.pose_vqvae->forward(PoseBatch{motion, {}, losses_only}, drop);
+      PoseBatch b;
+      b.motion = motion;
+      b.losses_only = losses_only;
+      PoseVqvaeOutput out = m.pose_vqvae->forward(b, drop);
       out.losses.total.backward();
       Run r{out.losses.terms, {}, m.extra_state(), out.motion.defined()};
       for (const auto& pr : m.params())
@@ -189,6 +192,44 @@ TEST(PoseVqvae, LossesOnlyForwardIsTheFullForwardsLossesAndGradients) {
     ASSERT_EQ(lean.ema.size(), full.ema.size());
     for (const auto& [k, v] : full.ema) EXPECT_EQ(lean.ema.at(k).bytes, v.bytes) << k;
   }
+}
+
+// Stage 2 with the window's down codes given (the trainer encodes each window once) is the
+// same step as with the frozen encoder run inside: losses, gradients, codes; wrong shapes throw.
+TEST(PoseVqvae, Stage2WithPrecomputedDownCodesIsTheSameStep) {
+  ModelConfig c = tiny("pose_vqvae");
+  c.pose_vqvae.stage = 2;
+  auto run = [&](bool given) {
+    Rng init(31), data(32), drop(33);
+    Model m = create_model(c, init);
+    m.train();
+    const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
+    PoseBatch b;
+    b.motion = motion;
+    b.losses_only = true;
+    if (given) b.down_codes = m.pose_vqvae->encode_down(motion);
+    PoseVqvaeOutput out = m.pose_vqvae->forward(b, drop);
+    out.losses.total.backward();
+    std::vector<std::vector<float>> g;
+    for (const auto& pr : m.params())
+      if (pr.var.grad().defined()) g.push_back(pr.var.grad().to_vector());
+    const IndexTensor& cd = out.codes_down;
+    return std::make_tuple(out.losses.terms, g, std::vector<int64_t>(cd.data(), cd.data() + cd.numel()));
+  };
+  const auto [t0, g0, c0] = run(false);
+  const auto [t1, g1, c1] = run(true);
+  EXPECT_EQ(t1, t0);
+  ASSERT_FALSE(g0.empty());
+  EXPECT_EQ(g1, g0);
+  EXPECT_EQ(c1, c0);
+
+  Rng init(31), rng(1);
+  Model m = create_model(c, init);
+  PoseBatch bad;
+  bad.motion = Tensor::zeros(Shape{2, 32, 72});
+  bad.down_codes = IndexTensor(Shape{2, 3});
+  const std::string e = error_of([&] { m.pose_vqvae->forward(bad, rng); });
+  EXPECT_NE(e.find("do not match the motion"), std::string::npos) << e;
 }
 
 TEST(BadInput, ShapesAndLengths) {

@@ -126,4 +126,24 @@ TEST(DemoReport, MotionStatsOfHandMadeDances) {
   EXPECT_TRUE(std::isnan(p::motion_stats({}).body_std));
 }
 
+// distinct-4 of hand-made code sequences: a loop of period 3 over 12 tokens has 3 distinct
+// 4-grams of 9; a sequence without repeats has 1; a pair counts as one token (same up codes,
+// other down codes are other 4-grams); too-short sequences are skipped.
+TEST(DemoReport, DistinctNgramsOfHandMadeCodes) {
+  std::vector<int64_t> loop_up, loop_down, fresh;
+  for (int64_t t = 0; t < 12; ++t) {
+    loop_up.push_back(t % 3);
+    loop_down.push_back(7);
+    fresh.push_back(t);
+  }
+  EXPECT_NEAR(p::distinct_ngrams({{loop_up, loop_down}}, 4), 3.0 / 9.0, 1e-12);
+  EXPECT_NEAR(p::distinct_ngrams({{fresh, fresh}}, 4), 1.0, 1e-12);
+  EXPECT_NEAR(p::distinct_ngrams({{loop_up, fresh}}, 4), 1.0, 1e-12);
+  EXPECT_NEAR(p::distinct_ngrams({{loop_up, loop_down}, {fresh, fresh}, {{1, 2}, {3, 4}}}, 4), (3.0 / 9.0 + 1.0) / 2,
+              1e-12);
+  EXPECT_NEAR(p::distinct_ngrams({{loop_up, loop_down}}, 1), 3.0 / 12.0, 1e-12);
+  EXPECT_TRUE(std::isnan(p::distinct_ngrams({{{1, 2}, {3, 4}}}, 4)));
+  EXPECT_THROW(p::distinct_ngrams({{{1, 2}, {3}}}, 1), m2c::Error);
+}
+
 }  // namespace

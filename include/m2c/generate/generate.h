@@ -61,6 +61,12 @@ struct Dance {
   std::vector<float> step_logits;
 };
 
+// Pose codes as files: an integer (2, L) array, row 0 up, row 1 down (`m2c encode` writes it,
+// `m2c decode` reads it; the demo keeps each generated dance's codes this way). read_codes checks
+// the shape and dtype and names the file in its error.
+void write_codes(const std::string& path, const std::vector<int64_t>& up, const std::vector<int64_t>& down);
+std::pair<std::vector<int64_t>, std::vector<int64_t>> read_codes(const std::string& path);
+
 // A pose VQ-VAE run's coding of dances (`m2c encode` / `m2c decode`; generation uses the same):
 // encode: (T, 24, 3) joints at 60 fps -> up and down codes, L = floor(T / hop) + 1 each, encoded
 //   as the GT in Bailando's evaluation (root as per-frame velocity, zeroed at the encoder input;

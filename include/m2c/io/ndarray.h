@@ -33,6 +33,7 @@ struct NdArray {
 
 NdArray make_f32(std::vector<int64_t> shape, const float* data);
 NdArray make_f64(std::vector<int64_t> shape, const double* data);
+NdArray make_i64(std::vector<int64_t> shape, const int64_t* data);
 
 // Reorders a Fortran-ordered buffer (column-major, as stored) into C order in place.
 void fortran_to_c_order(NdArray& a);

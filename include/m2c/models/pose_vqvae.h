@@ -114,6 +114,10 @@ struct PoseBatch {
   // parts that feed no loss (the up half and the main down decoder): the losses, the gradients
   // and the EMA state are the same; `motion` and `codes_up` are left undefined.
   bool losses_only = false;
+  // Stage 2, optional: the down codes of `motion` as encode_down() gives them (B, T / hop). The
+  // frozen down encoder is then skipped (its codes are a function of the window alone), with the
+  // same losses and gradients; the trainer computes them once per window.
+  IndexTensor down_codes{};
 };
 
 struct PoseVqvaeOutput {
@@ -137,6 +141,7 @@ class PoseVqvae : public nn::Module {
   // motion (B, T, 72) -> codes (B, T / hop) per half (eval, no update). Stage 2 zeroes the root
   // channels of the down half first, as VQVAER.encode does. T must be a multiple of hop.
   PoseCodes encode(const Tensor& motion) const;
+  IndexTensor encode_down(const Tensor& motion) const;  // encode().down alone
   // codes (B, L) per half -> motion (B, L hop, 72); stage 2: channels 0-2 = root velocity.
   // Fully convolutional: any L >= 1.
   Tensor decode(const PoseCodes& codes) const;

@@ -56,8 +56,10 @@ struct SynthData {
 SynthData make_synth_data(const std::string& out_dir, const data::SynthConfig& sc, int64_t seed);
 
 // Generates a dance for every sequence of `split` of the cache with the smgpt run (seeded by the
-// GT's first codes) into out_dir/<seq>.npy ((T, 24, 3) float32). Skipped when done (marker).
+// GT's first codes) into out_dir/<seq>.npy ((T, 24, 3) float32), and its up/down codes into
+// generated_codes_path(out_dir, seq) (generate::write_codes). Skipped when done (marker).
 // temperature 0 is Bailando's greedy decoding; > 0 samples softmax(logits / temperature).
+std::string generated_codes_path(const std::string& out_dir, const std::string& seq);
 std::vector<std::string> generate_split(const std::string& smgpt_run, const std::string& cache_dir,
                                         const std::string& split, const std::string& out_dir, uint64_t seed,
                                         const std::string& upstream_key, double temperature = 0.0);
@@ -126,6 +128,13 @@ struct MotionStats {
 };
 MotionStats motion_stats(const std::vector<std::string>& joint_files);
 
+// How much a code sequence repeats itself (Li et al. 2016's distinct-n, over the pose tokens):
+// for each sequence, the number of distinct n-grams of its (up, down) code pairs over the number
+// of its n-grams, averaged over the sequences. 1 when no n-gram comes twice; about p / L for a
+// sequence of L tokens that loops with period p. Sequences shorter than n are skipped; NAN if all.
+using PoseTokens = std::pair<std::vector<int64_t>, std::vector<int64_t>>;  // up, down
+double distinct_ngrams(const std::vector<PoseTokens>& seqs, int n);
+
 struct StageConvergence {
   std::string name;
   int64_t epochs = 0;            // epochs with a val loss
@@ -145,6 +154,8 @@ struct DemoResult {
   double genre_accuracy = NAN, gt_genre_accuracy = NAN;
   // The motion of the GT test dances, the generated ones and the reconstruction (see MotionStats).
   MotionStats gt_motion, model_motion, recon_motion;
+  // distinct_ngrams(·, 4) of the GT test dances' codes (encoded), the generated and the sampled ones.
+  double gt_distinct4 = NAN, model_distinct4 = NAN, sampled_distinct4 = NAN;
   // Diagnostic: the same GPT sampled at DemoConfig::sampled_temperature instead of greedy.
   MetricSet sampled;
   MotionStats sampled_motion;

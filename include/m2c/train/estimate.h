@@ -46,10 +46,14 @@ struct RandomBatch {
   std::string type;
   models::GptBatch gpt;  // smgpt
   tensor::Tensor x;      // pose_vqvae (B, T, 72), m2c (B, T, n_feat)
+  // pose_vqvae stage 2, optional: x's down codes (encode_down), as the trainer encodes each window once
+  tensor::IndexTensor down_codes;
 };
 RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng& rng);
-// The model's training losses on the batch (forward only; the caller runs backward).
-models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng);
+// The model's training losses on the batch (forward only; the caller runs backward). as_trainer:
+// the pose VQ-VAE step as `m2c train` runs it (losses only, and b.down_codes when set);
+// otherwise the full forward (m2c_bench's like-for-like comparison with PyTorch).
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng, bool as_trainer = false);
 
 // AIST++'s train-split items per epoch for the type (and pose VQ-VAE stage): the basis of the
 // README's paper-scale table.
