@@ -771,9 +771,8 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
      << markdown_table({"target", "value", "bound", "result"}, tt) << "\n"
      << met << " of " << targets.size() << " targets met.";
   if (!recon_fid_k.met())
-    md << " The pose VQ-VAE's reconstruction is the ceiling of every generated dance; it misses its own target, so "
-          "the generated rows cannot be better than it (see the two diagnostic rows for whether the body or the root "
-          "path carries the error).";
+    md << " The pose VQ-VAE's reconstruction misses its own target; its decoder limits every generated dance (see "
+          "the two diagnostic rows for whether the body or the root path carries the error).";
   if (std::isfinite(genre.got) && !genre.met())
     md << " A low generated-genre accuracy means the GPT does not follow the music's genre.";
   const MotionStats &gm = res.gt_motion, &mm = res.model_motion;
@@ -791,11 +790,13 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
     else
       md << ", and " << fmt(rm.root_end_h, 2) << " m / " << fmt(rm.root_end_v, 2)
          << " m decoded from the GT's own codes: the root decoder's velocity is biased and integrates to a drift";
-    if (res.model_distinct4 < 0.5 * res.gt_distinct4)
-      md << " (greedy decoding loops: " << fmt(100.0 * res.model_distinct4, 0) << " % of its code 4-grams are distinct, "
-         << fmt(100.0 * res.gt_distinct4, 0) << " % of the GT's; a looped travel step carries the dancer away)";
     md << ".";
   }
+  if (res.model_distinct4 < 0.9 * res.gt_distinct4)
+    md << " Greedy decoding repeats itself: " << fmt(100.0 * res.model_distinct4, 0)
+       << " % of the generated dances' code 4-grams are distinct, " << fmt(100.0 * res.gt_distinct4, 0)
+       << " % of the GT's (a loop of a few codes is a step cycle danced over and over; a looped travel step carries "
+          "the dancer away, and the loop's poses skew the geometric features).";
   if (res.model.div_k > 1.5 * res.gt.div_k)
     md << " Its Div_k (" << fmt(res.model.div_k) << ", GT's " << fmt(res.gt.div_k)
        << ") is spread from the drifting roots, not varied dancing.";
