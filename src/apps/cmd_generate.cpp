@@ -24,7 +24,7 @@ int cmd_generate(const std::vector<std::string>& argv) {
       .option("gt-joints", "F.npy", "GT dance (T, 24, 3): its first codes seed the generation")
       .option("temperature", "T", "0: greedy argmax (Bailando); > 0: sample softmax(logits / T)",
               false, "0")
-      .option("codes", "OUT.npy", "also write the generated codes (L, 2) int64 [up, down]")
+      .option("codes", "OUT.npy", "also write the generated codes, int64 (2, L): row 0 up, row 1 down (as m2c encode; m2c decode reads it)")
       .option("step-logits", "OUT.npy",
               "also write each sampling step's last-position logits (T7, vocab_up + vocab_down) "
               "float32 [up | down]")
@@ -86,19 +86,7 @@ int cmd_generate(const std::vector<std::string>& argv) {
               d.step_logits.size(), " step logits for ", steps, " steps of ", V);
     io::write_npy_f32(args.get("step-logits"), {steps, V}, d.step_logits.data());
   }
-  if (args.has("codes")) {
-    io::NdArray c;
-    c.dtype = io::DType::kI64;
-    const int64_t L = static_cast<int64_t>(d.up.size());
-    c.shape = {L, 2};
-    c.bytes.resize(static_cast<size_t>(L * 2 * 8));
-    auto* p = reinterpret_cast<int64_t*>(c.bytes.data());
-    for (int64_t i = 0; i < L; ++i) {
-      p[2 * i] = d.up[static_cast<size_t>(i)];
-      p[2 * i + 1] = d.down[static_cast<size_t>(i)];
-    }
-    io::write_npy(args.get("codes"), c);
-  }
+  if (args.has("codes")) generate::write_codes(args.get("codes"), d.up, d.down);
   if (args.has("export")) {
     eo.music = args.has("audio") ? args.get("audio") : args.get("music-features");
     const std::vector<double> j(d.joints.begin(), d.joints.end());

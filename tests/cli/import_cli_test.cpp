@@ -98,11 +98,11 @@ TEST(CliImport, ImportGenerateEncodeDecodeAndMovedRuns) {
   EXPECT_TRUE(la.bytes == lb.bytes);
   // the step logits choose the codes (greedy): argmax of step k = code k + 1
   const std::vector<float> lg = la.to_f32();
-  const std::vector<int64_t> codes = io::read_npy(d + "/runs_codes.npy").to_i64();  // (41, 2)
+  const std::vector<int64_t> codes = io::read_npy(d + "/runs_codes.npy").to_i64();  // (2, 41)
   for (int64_t k = 0; k < 40; ++k)
     for (int s = 0; s < 2; ++s) {
       const float* p = lg.data() + k * 32 + s * 16;
-      EXPECT_EQ(std::max_element(p, p + 16) - p, codes[(k + 1) * 2 + s]) << "step " << k;
+      EXPECT_EQ(std::max_element(p, p + 16) - p, codes[s * 41 + k + 1]) << "step " << k;
     }
 
   // encode / decode through the CLI == the library, bit for bit

@@ -61,7 +61,12 @@ TEST(CliTrainGenerate, TrainResumeGenerateAndErrors) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   m2c::io::NdArray a = m2c::io::read_npy(d + "/a.npy");
   EXPECT_EQ(a.shape, (std::vector<int64_t>{8 * (T7 + 1), 24, 3}));
-  EXPECT_EQ(m2c::io::read_npy(d + "/codes.npy").shape, (std::vector<int64_t>{T7 + 1, 2}));
+  EXPECT_EQ(m2c::io::read_npy(d + "/codes.npy").shape, (std::vector<int64_t>{2, T7 + 1}));
+  {  // the generated codes decode (m2c decode, the GPT run's pose VQ-VAE) to the generated dance
+    const auto dec = run_m2c({"decode", "--run", d + "/pose", "--codes", d + "/codes.npy", "--out", d + "/a_decoded.npy"});
+    ASSERT_EQ(dec.exit_code, 0) << dec.err;
+    EXPECT_TRUE(m2c::io::read_npy(d + "/a_decoded.npy").bytes == a.bytes) << "decode(generated codes) != generated dance";
+  }
   r = run_m2c({"generate", "--run", d + "/gpt", "--music-features", music, "--out", d + "/b.npy",
                "--seed-codes", "1,2"});
   ASSERT_EQ(r.exit_code, 0) << r.err;

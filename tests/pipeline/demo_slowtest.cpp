@@ -75,6 +75,8 @@ TEST(DemoSlow, ReducedDemoWritesReportFiguresViewerAndResumes) {
   EXPECT_TRUE(std::isfinite(r.recon_r2_up) && r.recon_r2_up <= 1.0);
   EXPECT_TRUE(r.genre_accuracy >= 0.0 && r.genre_accuracy <= 1.0);
   EXPECT_TRUE(r.gt_genre_accuracy >= 0.0 && r.gt_genre_accuracy <= 1.0);
+  for (double d : {r.gt_distinct4, r.model_distinct4}) EXPECT_TRUE(d > 0.0 && d <= 1.0) << d;
+  EXPECT_NE(md.find("distinct 4-grams of codes"), std::string::npos);
   for (const char* f : {"fig3_mfcc_before", "fig3_mfcc_after", "curve_pose_vqvae", "curve_pose_vqvae_root", "curve_m2c",
                         "curve_smgpt"}) {
     const std::string s = m2c::io::read_text_file(out + "/figures/" + f + ".svg");
