@@ -28,8 +28,7 @@ int cmd_encode(const std::vector<std::string>& argv) {
   const generate::PoseCoder coder(args.get("run"));
   const models::PoseCodes pc = coder.encode(a.to_f32(), a.shape[0]);
   const int64_t L = pc.up.numel();
-  generate::write_codes(args.get("codes"), std::vector<int64_t>(pc.up.data(), pc.up.data() + L),
-                        std::vector<int64_t>(pc.down.data(), pc.down.data() + L));
+  generate::write_codes(args.get("codes"), pc.up.values(), pc.down.values());
   std::printf("%s: 2 x %lld codes (hop %lld) of %lld frames\n", args.get("codes").c_str(),
               static_cast<long long>(L), static_cast<long long>(coder.hop()),
               static_cast<long long>(a.shape[0]));

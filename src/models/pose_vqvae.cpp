@@ -239,14 +239,12 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
     out.losses.total = ops::add(rec, ops::mul_scalar(acc, cfg_.acc));
     out.losses.add("down.recons", rec.item());
     out.losses.add("down.acceleration", acc.item());
-    if (!want_motion) {
-      out.losses.terms.insert(out.losses.terms.begin(), {"total", out.losses.total.item()});
-      return out;
+    if (want_motion) {
+      const int64_t B = y_main.dim(0), T = y_main.dim(2);
+      for (int64_t b = 0; b < B; ++b)
+        std::memcpy(y_main.data() + b * 27 * T, v.data().data() + b * 3 * T, 3 * T * sizeof(float));
+      put_joints(out.motion, nct_to_ntc(y_main), kSmplDown, 9);
     }
-    const int64_t B = y_main.dim(0), T = y_main.dim(2);
-    for (int64_t b = 0; b < B; ++b)
-      std::memcpy(y_main.data() + b * 27 * T, v.data().data() + b * 3 * T, 3 * T * sizeof(float));
-    put_joints(out.motion, nct_to_ntc(y_main), kSmplDown, 9);
   }
   out.losses.terms.insert(out.losses.terms.begin(), {"total", out.losses.total.item()});
   return out;

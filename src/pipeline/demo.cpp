@@ -169,8 +169,7 @@ Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cach
     rep = motion::pad_with_last(rep, T, 72, Tp);
     const std::vector<float> rf(rep.begin(), rep.end());
     const models::PoseCodes codes = pose.pose_vqvae->encode(tensor::Tensor::from_data({1, Tp, 72}, rf.data()));
-    rec.codes.push_back({std::vector<int64_t>(codes.up.data(), codes.up.data() + codes.up.numel()),
-                         std::vector<int64_t>(codes.down.data(), codes.down.data() + codes.down.numel())});
+    rec.codes.push_back({codes.up.values(), codes.down.values()});
     const tensor::Tensor dec = pose.pose_vqvae->decode(codes);  // (1, Tp, 72)
     const int64_t Td = dec.shape()[1];
     const std::vector<double> r(dec.data(), dec.data() + Td * 72);

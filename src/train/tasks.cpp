@@ -117,8 +117,9 @@ class PoseVqvaeTask : public Task {
   };
   // Stage 2: the down codes of every window (the encoder is frozen and deterministic, so this is
   // what each step would compute), in batches of 64 windows.
+  int64_t window_tokens() const { return cfg_.pose_data.windows.window / cfg_.model.pose_vqvae.hop(); }
   void encode_windows(Split& s) {
-    const int64_t L = cfg_.pose_data.windows.window / cfg_.model.pose_vqvae.hop();
+    const int64_t L = window_tokens();
     const auto n = static_cast<int64_t>(s.items.size());
     s.down_codes.resize(static_cast<size_t>(n * L));
     std::vector<int64_t> idx;
@@ -131,7 +132,7 @@ class PoseVqvaeTask : public Task {
   }
   IndexTensor codes(const Split& s, std::span<const int64_t> idx) const {
     if (s.down_codes.empty()) return {};
-    const int64_t L = cfg_.pose_data.windows.window / cfg_.model.pose_vqvae.hop();
+    const int64_t L = window_tokens();
     std::vector<int64_t> c;
     c.reserve(idx.size() * static_cast<size_t>(L));
     for (int64_t i : idx) {

@@ -213,8 +213,7 @@ TEST(PoseVqvae, Stage2WithPrecomputedDownCodesIsTheSameStep) {
     std::vector<std::vector<float>> g;
     for (const auto& pr : m.params())
       if (pr.var.grad().defined()) g.push_back(pr.var.grad().to_vector());
-    const IndexTensor& cd = out.codes_down;
-    return std::make_tuple(out.losses.terms, g, std::vector<int64_t>(cd.data(), cd.data() + cd.numel()));
+    return std::make_tuple(out.losses.terms, g, out.codes_down.values());
   };
   const auto [t0, g0, c0] = run(false);
   const auto [t1, g1, c1] = run(true);
