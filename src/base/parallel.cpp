@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <exception>
 #include <fstream>
 #include <sstream>
 
@@ -17,6 +18,10 @@
 namespace m2c {
 
 namespace {
+
+// Set on each thread of run_pair's region whose share is more than one thread: it may start a
+// team of its own (one level down) although it is inside a parallel region.
+thread_local bool t_pair_team_root = false;
 
 std::optional<std::string> read_file(const std::string& path) {
   std::ifstream f(path);
@@ -138,9 +143,53 @@ void set_num_threads(int n) {
 
 bool in_parallel_region() {
 #ifdef M2C_HAVE_OPENMP
+  if (t_pair_team_root && omp_get_active_level() == 1) return false;
   return omp_in_parallel() != 0;
 #else
   return false;
+#endif
+}
+
+void run_pair(const std::function<void()>& a, const std::function<void()>& b) {
+#ifdef M2C_HAVE_OPENMP
+  const int nt = num_threads();
+  if (nt < 2 || in_parallel_region()) {
+    a();
+    b();
+    return;
+  }
+  const int share[2] = {nt / 2, nt - nt / 2};
+  const int levels = omp_get_max_active_levels();
+  const bool nested = share[1] > 1 && levels < 2;
+  if (nested) omp_set_max_active_levels(2);
+  std::exception_ptr err[2];
+  const std::function<void()>* work[2] = {&a, &b};
+  auto run = [&](int i) {
+    try {
+      (*work[i])();
+    } catch (...) {
+      err[i] = std::current_exception();
+    }
+  };
+#pragma omp parallel num_threads(2)
+  {
+    const int i = omp_get_thread_num();
+    if (omp_get_num_threads() < 2) {  // the runtime gave one thread: it does both
+      run(0);
+      run(1);
+    } else {
+      omp_set_num_threads(share[i]);  // this thread's nested regions (its own ICV)
+      t_pair_team_root = share[i] > 1;
+      run(i);
+      t_pair_team_root = false;
+    }
+  }
+  if (nested) omp_set_max_active_levels(levels);
+  for (const auto& e : err)
+    if (e) std::rethrow_exception(e);
+#else
+  a();
+  b();
 #endif
 }
 

@@ -3,8 +3,10 @@
 #include "m2c/models/pose_vqvae.h"
 
 #include <cstring>
+#include <optional>
 
 #include "m2c/base/error.h"
+#include "m2c/base/parallel.h"
 #include "m2c/ops/ops.h"
 
 namespace m2c::models {
@@ -153,43 +155,91 @@ static void check_motion(const Tensor& m, int hop, const char* what) {
             " frames; need a positive multiple of the hop ", hop);
 }
 
-PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
+namespace {
+
+struct Half {
+  HalfVqvae* m;
+  const int* joints;
+  int n;
+  const char* name;
+};
+
+// One half's stage-1 step in its three phases: encode; quantize (draws from rng and updates the
+// EMA codebook, so both halves' quantizations run in order on one thread); decode and the losses.
+struct HalfStep {
+  Half h{};
+  Var xv, z, y, rec, vel, acc, loss;
+  EmaCodebook::Result q;
+  void encode(const Tensor& x) {
+    xv = Var(ntc_to_nct(take_joints(x, h.joints, h.n)));  // (B, C, T)
+    z = h.m->encoder.forward(xv);
+  }
+  void quantize(bool train, Rng& rng, const Shard& shard) { q = h.m->bottleneck.forward(z, train, &rng, &shard); }
+  void decode_and_losses(const PoseVqvaeConfig& c) {
+    y = h.m->decoder.forward(q.z_q);
+    rec = ops::l1_loss(y, xv);
+    vel = ops::l1_loss(diff1(y), diff1(xv));
+    acc = ops::l1_loss(diff2(y), diff2(xv));
+    loss = ops::add(ops::add(ops::add(rec, ops::mul_scalar(q.commit, c.commit)), ops::mul_scalar(vel, c.vel)),
+                    ops::mul_scalar(acc, c.acc));
+  }
+};
+
+// Runs f(0) and f(1) side by side (run_pair) when the ops are fp32, else one after the other.
+// The threads get this thread's grad mode; results are the same bits either way.
+template <class F>
+void both_halves(F&& f) {
+  if (ops::precision() != tensor::Precision::fp32) {  // bf16 keeps per-thread weight caches
+    f(0);
+    f(1);
+    return;
+  }
+  const bool grad = autograd::grad_enabled();
+  auto on = [&](int i) {
+    std::optional<autograd::NoGradGuard> ng;
+    if (!grad) ng.emplace();
+    f(i);
+  };
+  run_pair([&] { on(0); }, [&] { on(1); });
+}
+
+}  // namespace
+
+PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) { return run(batch, rng, false); }
+
+PoseVqvaeOutput PoseVqvae::forward_backward(const PoseBatch& batch, Rng& rng) {
+  M2C_CHECK(training() && autograd::grad_enabled(), "pose_vqvae.forward_backward: needs train() and grad mode");
+  return run(batch, rng, true);
+}
+
+PoseVqvaeOutput PoseVqvae::run(const PoseBatch& batch, Rng& rng, bool backward) {
   check_motion(batch.motion, cfg_.hop(), "pose_vqvae.forward");
   const Tensor x = batch.motion;
   const bool train = training();
   PoseVqvaeOutput out;
   const bool want_motion = !batch.losses_only;
   if (want_motion) out.motion = Tensor::zeros(x.shape());
-  struct Half {
-    HalfVqvae* m;
-    const int* joints;
-    int n;
-    const char* name;
-  };
-  const Half halves[2] = {{&up_, kSmplUp, 15, "up"}, {&down_, kSmplDown, 9, "down"}};
 
   if (cfg_.stage == 1) {
-    Var total;
-    for (const Half& h : halves) {
-      const Tensor xh = ntc_to_nct(take_joints(x, h.joints, h.n));  // (B, C, T)
-      const Var xv(xh);
-      const Var z = h.m->encoder.forward(xv);
-      EmaCodebook::Result q = h.m->bottleneck.forward(z, train, &rng, &batch.shard);
-      const Var y = h.m->decoder.forward(q.z_q);
-      const Var rec = ops::l1_loss(y, xv);
-      const Var vel = ops::l1_loss(diff1(y), diff1(xv));
-      const Var acc = ops::l1_loss(diff2(y), diff2(xv));
-      const Var loss = ops::add(ops::add(ops::add(rec, ops::mul_scalar(q.commit, cfg_.commit)),
-                                         ops::mul_scalar(vel, cfg_.vel)),
-                                ops::mul_scalar(acc, cfg_.acc));
-      total = total.defined() ? ops::add(total, loss) : loss;
-      const std::string p = h.name;
-      out.losses.add(p, loss.item());
-      out.losses.add(p + ".recons", rec.item());
-      out.losses.add(p + ".commit", q.commit.item());
-      out.losses.add(p + ".velocity", vel.item());
-      out.losses.add(p + ".acceleration", acc.item());
-      const auto& mt = h.m->bottleneck.last;
+    HalfStep hs[2];
+    hs[0].h = {&up_, kSmplUp, 15, "up"};
+    hs[1].h = {&down_, kSmplDown, 9, "down"};
+    both_halves([&](int i) { hs[i].encode(x); });
+    for (HalfStep& s : hs) s.quantize(train, rng, batch.shard);
+    both_halves([&](int i) {
+      hs[i].decode_and_losses(cfg_);
+      // d total / d loss_h = 0.5 exactly, as the backward of total = 0.5 (up + down) gives it
+      if (backward) ops::mul_scalar(hs[i].loss, 0.5f).backward();
+      if (want_motion) put_joints(out.motion, nct_to_ntc(hs[i].y.data()), hs[i].h.joints, hs[i].h.n);
+    });
+    for (const HalfStep& s : hs) {
+      const std::string p = s.h.name;
+      out.losses.add(p, s.loss.item());
+      out.losses.add(p + ".recons", s.rec.item());
+      out.losses.add(p + ".commit", s.q.commit.item());
+      out.losses.add(p + ".velocity", s.vel.item());
+      out.losses.add(p + ".acceleration", s.acc.item());
+      const auto& mt = s.h.m->bottleneck.last;
       if (train) {
         out.losses.add(p + ".usage", mt.usage);
         out.losses.add(p + ".used_curr", mt.used_curr);
@@ -197,10 +247,11 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
         out.losses.add(p + ".dk", mt.dk);
       }
       out.losses.add(p + ".pn", mt.prenorm);
-      if (want_motion) put_joints(out.motion, nct_to_ntc(y.data()), h.joints, h.n);
-      (std::string(h.name) == "up" ? out.codes_up : out.codes_down) = q.codes;
+      (p == "up" ? out.codes_up : out.codes_down) = s.q.codes;
     }
-    out.losses.total = ops::mul_scalar(total, 0.5f);
+    std::optional<autograd::NoGradGuard> ng;  // after the backward, the total is a value
+    if (backward) ng.emplace();
+    out.losses.total = ops::mul_scalar(ops::add(hs[0].loss, hs[1].loss), 0.5f);
   } else {
     if (want_motion) {  // up: eval, no gradient, loss unused
       autograd::NoGradGuard ng;
@@ -237,6 +288,7 @@ PoseVqvaeOutput PoseVqvae::forward(const PoseBatch& batch, Rng& rng) {
     const Var rec = ops::l1_loss(v, tgt);
     const Var acc = ops::l1_loss(diff1(v), diff1(tgt));
     out.losses.total = ops::add(rec, ops::mul_scalar(acc, cfg_.acc));
+    if (backward) out.losses.total.backward();
     out.losses.add("down.recons", rec.item());
     out.losses.add("down.acceleration", acc.item());
     if (want_motion) {

@@ -39,6 +39,14 @@ std::string bytes_str(double b) {
   return fmt(b / 1e9, 2) + " GB";
 }
 
+// The pose VQ-VAE batch as `m2c train` builds it: losses only, and the down codes when set.
+models::PoseBatch trainer_pose_batch(const RandomBatch& b) {
+  models::PoseBatch pb{b.x};
+  pb.losses_only = true;
+  pb.down_codes = b.down_codes;
+  return pb;
+}
+
 // One training step on random inputs of the configured shapes (no data, no frozen models).
 class RandomBatchStep {
  public:
@@ -56,7 +64,10 @@ class RandomBatchStep {
   }
   void step() {
     opt_->zero_grad();
-    random_batch_losses(m_, batch_, rng_, /*as_trainer=*/true).total.backward();
+    if (batch_.type == "pose_vqvae")  // the trainer's fused step (stage 1: halves side by side)
+      m_.pose_vqvae->forward_backward(trainer_pose_batch(batch_), rng_);
+    else
+      random_batch_losses(m_, batch_, rng_, /*as_trainer=*/true).total.backward();
     opt_->step();
   }
 
@@ -100,12 +111,7 @@ RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng
 models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng, bool as_trainer) {
   if (b.type == "smgpt") return m.smgpt->forward(b.gpt, rng).losses;
   if (b.type == "m2c") return m.m2c->forward(b.x).losses;
-  models::PoseBatch pb{b.x};
-  if (as_trainer) {
-    pb.losses_only = true;
-    pb.down_codes = b.down_codes;
-  }
-  return m.pose_vqvae->forward(pb, rng).losses;
+  return m.pose_vqvae->forward(as_trainer ? trainer_pose_batch(b) : models::PoseBatch{b.x}, rng).losses;
 }
 
 int64_t aistpp_train_items(const RunConfig& c) {
@@ -152,7 +158,7 @@ RunEstimate estimate_run(const RunConfig& c, const EstimateOptions& o) {
       opt->zero_grad();
       StepInfo info{0, 1, 0};
       StepOutput out = task->train_step(idx, info, model_rng);
-      out.loss.backward();
+      if (!out.backpropagated) out.loss.backward();
       opt->step();
       task->after_step(info);
     };

@@ -368,8 +368,10 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
         M2C_CHECK(std::isfinite(loss), "train ", task.type(), ": non-finite loss ", loss, " at step ", step,
                   " (epoch ", epoch + 1, "), first non-finite tensor 'loss'; stopped without saving (the "
                   "last good checkpoint is kept): lower train.optim.lr or check the data");
-        out.loss.backward();
+        if (!out.backpropagated) out.loss.backward();
       } else {
+        M2C_CHECK(!out.backpropagated, "train ", task.type(), ": the task ran its backward itself in a ",
+                  ranks, "-rank run (it must leave it to the loop when info.shard is active)");
         ops::mul_scalar(out.loss, static_cast<float>(sv.weight)).backward();
         // The weighted loss terms and which gradients exist, summed over the ranks.
         const double t0 = now_s();

@@ -92,8 +92,12 @@ class PoseVqvaeTask : public Task {
   StepOutput train_step(std::span<const int64_t> idx, const StepInfo& info, Rng& rng) override {
     model_.train();
     models::PoseBatch pb{batch(train_, idx), info.shard, /*losses_only=*/true, codes(train_, idx)};
-    models::PoseVqvaeOutput out = model_.pose_vqvae->forward(pb, rng);
-    return {out.losses.total, drop_total(out.losses)};
+    if (info.shard.active()) {  // the loop weights the loss by the rank's share, then backpropagates
+      models::PoseVqvaeOutput out = model_.pose_vqvae->forward(pb, rng);
+      return {out.losses.total, drop_total(out.losses)};
+    }
+    models::PoseVqvaeOutput out = model_.pose_vqvae->forward_backward(pb, rng);  // halves side by side
+    return {out.losses.total, drop_total(out.losses), /*backpropagated=*/true};
   }
   LossTerms val_step(std::span<const int64_t> idx, Rng& rng) override {
     return val_step_shard(idx, models::Shard{}, rng);

@@ -117,3 +117,46 @@ TEST(CpuBudget, IsWithinAffinityAndQuota) {
 
 }  // namespace
 }  // namespace m2c
+
+namespace m2c {
+
+// run_pair: both pieces run, on two threads when there are two (each with a share of one, so
+// its own loops see one thread and no parallel region), one after the other inside a parallel
+// region or with one thread; the caller's thread count is unchanged; a's exception wins.
+TEST(RunPair, RunsBothSideBySideAndRethrows) {
+  const int before = num_threads();
+  for (int nt : {1, 2}) {
+    set_num_threads(nt);
+    int ran[2] = {0, 0}, seen_threads[2] = {0, 0};
+    bool seen_region[2] = {true, true};
+    run_pair(
+        [&] {
+          ran[0] = 1;
+          seen_threads[0] = num_threads();
+          seen_region[0] = in_parallel_region();
+        },
+        [&] {
+          ran[1] = 1;
+          seen_threads[1] = num_threads();
+          seen_region[1] = in_parallel_region();
+        });
+    SCOPED_TRACE(nt);
+    EXPECT_EQ(ran[0] + ran[1], 2);
+    EXPECT_EQ(seen_threads[0], 1);
+    EXPECT_EQ(seen_threads[1], 1);
+    EXPECT_EQ(seen_region[0], nt == 2);  // inside the pair's region: the ops inside run serially
+    EXPECT_EQ(num_threads(), nt);
+  }
+  set_num_threads(2);
+  EXPECT_THROW(run_pair([] { throw Error("a failed"); }, [] {}), Error);
+  try {
+    run_pair([] { throw Error("a failed"); }, [] { throw Error("b failed"); });
+    ADD_FAILURE() << "no exception";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("a failed"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(num_threads(), 2);
+  set_num_threads(before);
+}
+
+}  // namespace m2c

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "common/test_util.h"
+#include "m2c/base/parallel.h"
 #include "m2c/models/registry.h"
 #include "m2c/nn/state_dict.h"
 
@@ -192,6 +193,64 @@ TEST(PoseVqvae, LossesOnlyForwardIsTheFullForwardsLossesAndGradients) {
     ASSERT_EQ(lean.ema.size(), full.ema.size());
     for (const auto& [k, v] : full.ema) EXPECT_EQ(lean.ema.at(k).bytes, v.bytes) << k;
   }
+}
+
+// forward_backward (the trainer's step: stage 1 runs its halves side by side on two threads) is
+// forward() + losses.total.backward() on one thread, bit for bit: the losses, every gradient, the
+// EMA state, the codes and the motion, in both stages; forward() on two threads is too.
+TEST(PoseVqvae, ForwardBackwardOnTwoThreadsIsTheSerialStep) {
+  const int before = num_threads();
+  for (int stage : {1, 2}) {
+    ModelConfig c = tiny("pose_vqvae");
+    c.pose_vqvae.stage = stage;
+    struct Run {
+      std::vector<std::pair<std::string, double>> terms;
+      std::vector<std::vector<float>> grads;
+      std::map<std::string, io::NdArray> ema;
+      std::vector<int64_t> up, down;
+      std::vector<float> motion;
+    };
+    auto run = [&](int threads, bool fused) {
+      set_num_threads(threads);
+      Rng init(41), data(42), drop(43);
+      Model m = create_model(c, init);
+      m.train();
+      const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
+      m.pose_vqvae->forward(PoseBatch{motion}, drop);  // initialise the codebooks from data
+      PoseVqvaeOutput out;
+      if (fused) {
+        out = m.pose_vqvae->forward_backward(PoseBatch{motion}, drop);
+      } else {
+        out = m.pose_vqvae->forward(PoseBatch{motion}, drop);
+        out.losses.total.backward();
+      }
+      Run r{out.losses.terms, {}, m.extra_state(), {}, out.codes_down.values(), out.motion.to_vector()};
+      if (out.codes_up.defined()) r.up = out.codes_up.values();
+      for (const auto& pr : m.params())
+        if (pr.var.grad().defined()) r.grads.push_back(pr.var.grad().to_vector());
+      return r;
+    };
+    const Run serial = run(1, false);
+    SCOPED_TRACE("stage " + std::to_string(stage));
+    ASSERT_FALSE(serial.grads.empty());
+    for (const bool fused : {true, false}) {
+      const Run two = run(2, fused);
+      SCOPED_TRACE(fused ? "forward_backward" : "forward + backward");
+      EXPECT_EQ(two.terms, serial.terms);
+      ASSERT_EQ(two.grads.size(), serial.grads.size());
+      for (size_t i = 0; i < serial.grads.size(); ++i) EXPECT_EQ(two.grads[i], serial.grads[i]) << "param " << i;
+      ASSERT_EQ(two.ema.size(), serial.ema.size());
+      for (const auto& [k, v] : serial.ema) EXPECT_EQ(two.ema.at(k).bytes, v.bytes) << k;
+      EXPECT_EQ(two.up, serial.up);
+      EXPECT_EQ(two.down, serial.down);
+      EXPECT_EQ(two.motion, serial.motion);
+    }
+  }
+  set_num_threads(before);
+  Rng init(41);
+  Model m = create_model(tiny("pose_vqvae"), init);
+  m.eval();
+  EXPECT_THROW(m.pose_vqvae->forward_backward(PoseBatch{Tensor::zeros(Shape{1, 32, 72})}, init), Error);
 }
 
 // Stage 2 with the window's down codes given (the trainer encodes each window once) is the

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -11,6 +12,15 @@ namespace m2c {
 int num_threads();            // threads OpenMP loops will use
 void set_num_threads(int n);  // n <= 0: leave the OpenMP default (OMP_NUM_THREADS or cores)
 bool in_parallel_region();
+
+// Runs two independent pieces of work side by side on two threads of one OpenMP region, the
+// first on num_threads() / 2 threads of its own and the second on the rest (a nested team when
+// that is more than one; the ops inside a share of one run serially). With fewer than 2 threads,
+// or inside a parallel region, a() then b() on this thread. Meant for work whose ops scale badly
+// on their own (small tensors): two such streams keep both cores busy. Thread-local state (grad
+// mode, precision) is the caller's to carry into the lambdas. An exception thrown by either is
+// rethrown here after both have finished (a's first).
+void run_pair(const std::function<void()>& a, const std::function<void()>& b);
 
 // The CPUs this process may run on: the CPUs of its affinity mask (sched_getaffinity), capped by
 // its cgroup's CPU quota (cgroup v2 cpu.max of its cgroup and every ancestor, or v1

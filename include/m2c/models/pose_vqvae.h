@@ -138,6 +138,11 @@ class PoseVqvae : public nn::Module {
   // Training (train()) updates the EMA codebooks (stage 1) and draws from rng (first-batch init,
   // dead-code rows). Losses.total is the quantity Bailando backpropagates.
   PoseVqvaeOutput forward(const PoseBatch& batch, Rng& rng);
+  // forward() in training with the backward of losses.total done (gradients accumulated into the
+  // parameters; losses.total is then a value without a graph). Stage 1 runs the two halves side
+  // by side (run_pair) in both passes; the losses, gradients and EMA state are the bits of
+  // forward() + losses.total.backward().
+  PoseVqvaeOutput forward_backward(const PoseBatch& batch, Rng& rng);
   // motion (B, T, 72) -> codes (B, T / hop) per half (eval, no update). Stage 2 zeroes the root
   // channels of the down half first, as VQVAER.encode does. T must be a multiple of hop.
   PoseCodes encode(const Tensor& motion) const;
@@ -157,6 +162,8 @@ class PoseVqvae : public nn::Module {
   HalfVqvae& half(bool up) { return up ? up_ : down_; }
 
  private:
+  PoseVqvaeOutput run(const PoseBatch& batch, Rng& rng, bool backward);
+
   PoseVqvaeConfig cfg_;
   HalfVqvae up_, down_;
 };

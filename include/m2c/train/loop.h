@@ -120,6 +120,9 @@ struct StepInfo {
 struct StepOutput {
   autograd::Var loss;  // the scalar to differentiate
   LossTerms terms;     // logged values (need not include "loss")
+  // The task already ran loss's backward (one process only: with ranks the loop weights the
+  // loss before its backward, so a task must leave it to the loop when info.shard is active).
+  bool backpropagated = false;
 };
 
 // A model type as the loop sees it.
