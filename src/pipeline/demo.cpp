@@ -360,9 +360,9 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                     figs = out + "/figures";  // corpus and cache: make_synth_data's folders
   const std::string cdir = resolve_config_path(cfg.config_dir);
   StageClock clock;
-  clock.plan = {{"synthesize + prepare", 30},     {"pose VQ-VAE stage 1", 240}, {"pose VQ-VAE stage 2", 60},
-                {"M2C", 60},        {"SM-GPT", 240},     {"generate test songs", 30},  {"evaluate", 30},
-                {"report", 10}};
+  clock.plan = {{"synthesize + prepare", 5},      {"pose VQ-VAE stage 1", 160}, {"pose VQ-VAE stage 2", 180},
+                {"M2C", 10},        {"SM-GPT", 475},     {"generate test songs", 10},  {"evaluate", 2},
+                {"report", 2}};  // seconds of the default demo, 2026-12-25
   DemoResult res;
 
   // 1-2. synthesize, prepare (the same folders and keys as `m2c ablate` on the synthetic corpus)
