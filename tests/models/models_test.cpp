@@ -154,44 +154,71 @@ TEST(Weights, Stage1IntoStage2AndEmaStateRoundTrip) {
             st.at("vqvae_up.bottleneck.level_blocks.0.k_sum").bytes);
 }
 
+// What a pose VQ-VAE training step leaves: its loss terms, every gradient, the EMA codebook
+// state, the codes and the motion (empty when not built).
+struct PoseStep {
+  std::vector<std::pair<std::string, double>> terms;
+  std::vector<std::vector<float>> grads;
+  std::map<std::string, io::NdArray> ema;
+  std::vector<int64_t> up, down;
+  std::vector<float> motion;
+};
+
+PoseStep record_step(Model& m, const PoseVqvaeOutput& out) {
+  PoseStep r{out.losses.terms, {}, m.extra_state(), {}, {}, {}};
+  if (out.codes_up.defined()) r.up = out.codes_up.values();
+  if (out.codes_down.defined()) r.down = out.codes_down.values();
+  if (out.motion.defined()) r.motion = out.motion.to_vector();
+  for (const auto& pr : m.params())
+    if (pr.var.grad().defined()) r.grads.push_back(pr.var.grad().to_vector());
+  return r;
+}
+
+// A pose VQ-VAE in train mode whose codebooks one forward on random motion (3, 32, 72) has
+// initialised; `drop` continues the model's rng.
+struct PoseFixture {
+  Model m;
+  Tensor motion;
+  Rng drop;
+};
+
+PoseFixture initialised_pose_vqvae(const ModelConfig& c, uint64_t seed) {
+  Rng init(seed), data(seed + 1);
+  PoseFixture f{create_model(c, init), Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f), Rng(seed + 2)};
+  f.m.train();
+  f.m.pose_vqvae->forward(PoseBatch{f.motion}, f.drop);
+  return f;
+}
+
+void expect_same_step(const PoseStep& a, const PoseStep& b) {
+  EXPECT_EQ(a.terms, b.terms);
+  ASSERT_FALSE(b.grads.empty());
+  ASSERT_EQ(a.grads.size(), b.grads.size());
+  for (size_t i = 0; i < b.grads.size(); ++i) EXPECT_EQ(a.grads[i], b.grads[i]) << "param " << i;
+  ASSERT_EQ(a.ema.size(), b.ema.size());
+  for (const auto& [k, v] : b.ema) EXPECT_EQ(a.ema.at(k).bytes, v.bytes) << k;
+}
+
 // losses_only (the trainer's steps) skips what feeds no loss; the losses, every gradient and the
 // EMA codebook state must be exactly those of the full forward, in both stages.
 TEST(PoseVqvae, LossesOnlyForwardIsTheFullForwardsLossesAndGradients) {
   for (int stage : {1, 2}) {
     ModelConfig c = tiny("pose_vqvae");
     c.pose_vqvae.stage = stage;
-    struct Run {
-      std::vector<std::pair<std::string, double>> terms;
-      std::vector<std::vector<float>> grads;
-      std::map<std::string, io::NdArray> ema;
-      bool has_motion;
-    };
     auto run = [&](bool losses_only) {
-      Rng init(21), data(22), drop(23);
-      Model m = create_model(c, init);
-      m.train();
-      const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
-      m.pose_vqvae->forward(PoseBatch{motion}, drop);  // initialise the codebooks from data
+      PoseFixture f = initialised_pose_vqvae(c, 21);
       PoseBatch b;
-      b.motion = motion;
+      b.motion = f.motion;
       b.losses_only = losses_only;
-      PoseVqvaeOutput out = m.pose_vqvae->forward(b, drop);
+      PoseVqvaeOutput out = f.m.pose_vqvae->forward(b, f.drop);
       out.losses.total.backward();
-      Run r{out.losses.terms, {}, m.extra_state(), out.motion.defined()};
-      for (const auto& pr : m.params())
-        if (pr.var.grad().defined()) r.grads.push_back(pr.var.grad().to_vector());
-      return r;
+      return record_step(f.m, out);
     };
-    const Run full = run(false), lean = run(true);
+    const PoseStep full = run(false), lean = run(true);
     SCOPED_TRACE("stage " + std::to_string(stage));
-    EXPECT_TRUE(full.has_motion);
-    EXPECT_FALSE(lean.has_motion);
-    EXPECT_EQ(lean.terms, full.terms);
-    ASSERT_EQ(lean.grads.size(), full.grads.size());
-    ASSERT_FALSE(full.grads.empty());
-    for (size_t i = 0; i < full.grads.size(); ++i) EXPECT_EQ(lean.grads[i], full.grads[i]) << "param " << i;
-    ASSERT_EQ(lean.ema.size(), full.ema.size());
-    for (const auto& [k, v] : full.ema) EXPECT_EQ(lean.ema.at(k).bytes, v.bytes) << k;
+    EXPECT_FALSE(full.motion.empty());
+    EXPECT_TRUE(lean.motion.empty());
+    expect_same_step(lean, full);
   }
 }
 
@@ -203,44 +230,24 @@ TEST(PoseVqvae, ForwardBackwardOnTwoThreadsIsTheSerialStep) {
   for (int stage : {1, 2}) {
     ModelConfig c = tiny("pose_vqvae");
     c.pose_vqvae.stage = stage;
-    struct Run {
-      std::vector<std::pair<std::string, double>> terms;
-      std::vector<std::vector<float>> grads;
-      std::map<std::string, io::NdArray> ema;
-      std::vector<int64_t> up, down;
-      std::vector<float> motion;
-    };
     auto run = [&](int threads, bool fused) {
       set_num_threads(threads);
-      Rng init(41), data(42), drop(43);
-      Model m = create_model(c, init);
-      m.train();
-      const Tensor motion = Tensor::randn(Shape{3, 32, 72}, data, 0.f, 0.3f);
-      m.pose_vqvae->forward(PoseBatch{motion}, drop);  // initialise the codebooks from data
+      PoseFixture f = initialised_pose_vqvae(c, 41);
       PoseVqvaeOutput out;
       if (fused) {
-        out = m.pose_vqvae->forward_backward(PoseBatch{motion}, drop);
+        out = f.m.pose_vqvae->forward_backward(PoseBatch{f.motion}, f.drop);
       } else {
-        out = m.pose_vqvae->forward(PoseBatch{motion}, drop);
+        out = f.m.pose_vqvae->forward(PoseBatch{f.motion}, f.drop);
         out.losses.total.backward();
       }
-      Run r{out.losses.terms, {}, m.extra_state(), {}, out.codes_down.values(), out.motion.to_vector()};
-      if (out.codes_up.defined()) r.up = out.codes_up.values();
-      for (const auto& pr : m.params())
-        if (pr.var.grad().defined()) r.grads.push_back(pr.var.grad().to_vector());
-      return r;
+      return record_step(f.m, out);
     };
-    const Run serial = run(1, false);
+    const PoseStep serial = run(1, false);
     SCOPED_TRACE("stage " + std::to_string(stage));
-    ASSERT_FALSE(serial.grads.empty());
     for (const bool fused : {true, false}) {
-      const Run two = run(2, fused);
+      const PoseStep two = run(2, fused);
       SCOPED_TRACE(fused ? "forward_backward" : "forward + backward");
-      EXPECT_EQ(two.terms, serial.terms);
-      ASSERT_EQ(two.grads.size(), serial.grads.size());
-      for (size_t i = 0; i < serial.grads.size(); ++i) EXPECT_EQ(two.grads[i], serial.grads[i]) << "param " << i;
-      ASSERT_EQ(two.ema.size(), serial.ema.size());
-      for (const auto& [k, v] : serial.ema) EXPECT_EQ(two.ema.at(k).bytes, v.bytes) << k;
+      expect_same_step(two, serial);
       EXPECT_EQ(two.up, serial.up);
       EXPECT_EQ(two.down, serial.down);
       EXPECT_EQ(two.motion, serial.motion);
