@@ -67,7 +67,7 @@ class RandomBatchStep {
     if (batch_.type == "pose_vqvae")  // the trainer's fused step (stage 1: halves side by side)
       m_.pose_vqvae->forward_backward(trainer_pose_batch(batch_), rng_);
     else
-      random_batch_losses(m_, batch_, rng_, /*as_trainer=*/true).total.backward();
+      random_batch_losses(m_, batch_, rng_).total.backward();
     opt_->step();
   }
 
@@ -108,10 +108,10 @@ RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng
   return b;
 }
 
-models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng, bool as_trainer) {
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng) {
   if (b.type == "smgpt") return m.smgpt->forward(b.gpt, rng).losses;
   if (b.type == "m2c") return m.m2c->forward(b.x).losses;
-  return m.pose_vqvae->forward(as_trainer ? trainer_pose_batch(b) : models::PoseBatch{b.x}, rng).losses;
+  return m.pose_vqvae->forward(models::PoseBatch{b.x}, rng).losses;
 }
 
 int64_t aistpp_train_items(const RunConfig& c) {

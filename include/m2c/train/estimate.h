@@ -50,10 +50,10 @@ struct RandomBatch {
   tensor::IndexTensor down_codes;
 };
 RandomBatch random_batch(const models::ModelConfig& m, int64_t B, int64_t T, Rng& rng);
-// The model's training losses on the batch (forward only; the caller runs backward). as_trainer:
-// the pose VQ-VAE step as `m2c train` runs it (losses only, and b.down_codes when set);
-// otherwise the full forward (m2c_bench's like-for-like comparison with PyTorch).
-models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng, bool as_trainer = false);
+// The model's training losses on the batch (forward only; the caller runs backward): the full
+// forward (m2c_bench's like-for-like comparison with PyTorch). `m2c train --estimate` times the
+// trainer's own step instead (the pose VQ-VAE's forward_backward on a losses-only batch).
+models::Losses random_batch_losses(models::Model& m, const RandomBatch& b, Rng& rng);
 
 // AIST++'s train-split items per epoch for the type (and pose VQ-VAE stage): the basis of the
 // README's paper-scale table.
