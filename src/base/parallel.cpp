@@ -5,11 +5,15 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <exception>
 #include <fstream>
+#include <mutex>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #ifdef M2C_HAVE_OPENMP
 #include <omp.h>
@@ -148,6 +152,35 @@ bool in_parallel_region() {
 #else
   return false;
 #endif
+}
+
+namespace {
+std::mutex g_request_mu;
+std::vector<std::pair<std::thread::id, int>> g_requests;  // guarded by g_request_mu
+std::atomic<bool> g_any_request{false};
+}  // namespace
+
+void request_threads(std::thread::id id, int n) {
+  std::lock_guard<std::mutex> lock(g_request_mu);
+  auto it = std::find_if(g_requests.begin(), g_requests.end(), [&](const auto& r) { return r.first == id; });
+  if (it != g_requests.end()) it->second = n;
+  else g_requests.emplace_back(id, n);
+  g_any_request.store(true, std::memory_order_release);
+}
+
+void apply_thread_request() {
+  if (!g_any_request.load(std::memory_order_acquire)) return;
+  int n = 0;
+  {
+    std::lock_guard<std::mutex> lock(g_request_mu);
+    const std::thread::id me = std::this_thread::get_id();
+    auto it = std::find_if(g_requests.begin(), g_requests.end(), [&](const auto& r) { return r.first == me; });
+    if (it == g_requests.end()) return;
+    n = it->second;
+    g_requests.erase(it);
+    g_any_request.store(!g_requests.empty(), std::memory_order_release);
+  }
+  set_num_threads(n);
 }
 
 void run_pair(const std::function<void()>& a, const std::function<void()>& b) {

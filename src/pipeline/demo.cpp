@@ -4,11 +4,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <filesystem>
 #include <limits>
 #include <map>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include "m2c/base/log.h"
 #include "m2c/base/parallel.h"
@@ -360,8 +362,11 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                     figs = out + "/figures";  // corpus and cache: make_synth_data's folders
   const std::string cdir = resolve_config_path(cfg.config_dir);
   StageClock clock;
-  clock.plan = {{"synthesize + prepare", 5},      {"pose VQ-VAE stage 1", 160}, {"pose VQ-VAE stage 2", 180},
-                {"M2C", 10},        {"SM-GPT", 475},     {"generate test songs", 10},  {"evaluate", 2},
+  clock.plan = {{"synthesize + prepare", 5},
+                {"pose VQ-VAE stage 1", 160},
+                {"pose VQ-VAE stage 2, M2C and SM-GPT", 545},
+                {"generate test songs", 10},
+                {"evaluate", 2},
                 {"report", 2}};  // seconds of the default demo, 2026-12-25
   DemoResult res;
 
@@ -386,26 +391,58 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
       k_prep);
   clock.end(pose.reused);
   const std::string& pose_run = pose.run_dir;
+  const TrainStage root_stage{"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json", runs + "/pose_vqvae_root",
+                              with({cache_set, "train.init_from=" + q(pose_run)},
+                                   with(epochs(cfg.epochs_root), cfg.root_set))};
+  const TrainStage m2c_stage{"M2C", cdir + "/m2c.json", runs + "/m2c",
+                             with(with({cache_set}, epochs(cfg.epochs_m2c)), cfg.m2c_set)};
+  auto gpt_stage = [&](const std::string& root_run, const std::string& m2c_run) {
+    return TrainStage{"SM-GPT", cdir + "/smgpt.json", runs + "/smgpt",
+                      with({cache_set, "data.pose_vqvae_run=" + q(root_run), "data.m2c_run=" + q(m2c_run)},
+                           with(epochs(cfg.epochs_gpt), cfg.gpt_set))};
+  };
+  StageRun root, m2cs, gpt;
+  const int nt = num_threads();
   clock.begin();
-  const StageRun root = run_train_stage({"pose VQ-VAE stage 2", cdir + "/pose_vqvae_root.json",
-                                         runs + "/pose_vqvae_root",
-                                         with({cache_set, "train.init_from=" + q(pose_run)},
-                                              with(epochs(cfg.epochs_root), cfg.root_set))},
-                                        pose.key);
-  clock.end(root.reused);
+  if (nt >= 2 && finished_stage_run(root_stage, pose.key).empty()) {
+    // Stage 2 trains the root decoder with stage 1's encoder and codebook frozen, so SM-GPT's
+    // pose codes are stage 1's: stage 2 trains on one thread (its ops gain nothing from a
+    // second at this size) while M2C and then SM-GPT train on the others, and SM-GPT takes that
+    // thread when stage 2 ends. The runs are those of one stage after another, bit for bit.
+    const std::thread::id main_id = std::this_thread::get_id();
+    std::exception_ptr lane_error;
+    set_num_threads(nt - 1);
+    std::thread lane([&] {
+      try {
+        set_num_threads(1);
+        root = run_train_stage(root_stage, pose.key);
+      } catch (...) {
+        lane_error = std::current_exception();
+      }
+      request_threads(main_id, nt);
+    });
+    try {
+      m2cs = run_train_stage(m2c_stage, k_prep);
+      TrainStage gs = gpt_stage(root_stage.run_dir, m2cs.run_dir);
+      gs.options.pose_codes_run = pose_run;
+      gpt = run_train_stage(gs, train_stage_key(root_stage, pose.key) + m2cs.key);
+    } catch (...) {
+      lane.join();
+      set_num_threads(nt);
+      throw;
+    }
+    lane.join();
+    set_num_threads(nt);
+    if (lane_error) std::rethrow_exception(lane_error);
+    check_same_encoder(pose_run, root.run_dir);
+  } else {
+    root = run_train_stage(root_stage, pose.key);
+    m2cs = run_train_stage(m2c_stage, k_prep);
+    gpt = run_train_stage(gpt_stage(root.run_dir, m2cs.run_dir), root.key + m2cs.key);
+  }
+  clock.end(root.reused && m2cs.reused && gpt.reused);
   const std::string& root_run = root.run_dir;
-  clock.begin();
-  const StageRun m2cs = run_train_stage(
-      {"M2C", cdir + "/m2c.json", runs + "/m2c", with(with({cache_set}, epochs(cfg.epochs_m2c)), cfg.m2c_set)}, k_prep);
-  clock.end(m2cs.reused);
   const std::string& m2c_run = m2cs.run_dir;
-  clock.begin();
-  const StageRun gpt = run_train_stage(
-      {"SM-GPT", cdir + "/smgpt.json", runs + "/smgpt",
-       with({cache_set, "data.pose_vqvae_run=" + q(root_run), "data.m2c_run=" + q(m2c_run)},
-            with(epochs(cfg.epochs_gpt), cfg.gpt_set))},
-      root.key + m2cs.key);
-  clock.end(gpt.reused);
   const std::string& gpt_run = gpt.run_dir;
   const std::string& k_gpt = gpt.key;
 

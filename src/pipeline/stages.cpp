@@ -8,7 +8,9 @@
 #include "m2c/generate/generate.h"
 #include "m2c/io/file.h"
 #include "m2c/io/npy.h"
+#include "m2c/io/safetensors.h"
 #include "m2c/pipeline/pipeline.h"
+#include "m2c/train/loop.h"
 #include "m2c/train/run.h"
 
 namespace m2c::pipeline {
@@ -51,6 +53,29 @@ std::string find_finished_run(const std::string& runs_dir, const std::string& ke
   return "";
 }
 
+std::string finished_stage_run(const TrainStage& s, const std::string& upstream_key) {
+  const std::string key = train_stage_key(s, upstream_key);
+  if (stage_done(s.run_dir + "/stage.json", key, run_outputs(s.run_dir))) return s.run_dir;
+  const fs::path parent = fs::path(s.run_dir).parent_path();
+  return parent.empty() ? "" : find_finished_run(parent.string(), key);
+}
+
+void check_same_encoder(const std::string& from, const std::string& to) {
+  const std::string a_path = train::resolve_checkpoint(from), b_path = train::resolve_checkpoint(to);
+  const io::Safetensors a = io::read_safetensors(a_path), b = io::read_safetensors(b_path);
+  int64_t n = 0;
+  for (const auto& [name, t] : a.tensors) {
+    if (name.rfind("state.", 0) == 0) continue;  // optimizer moments, EMA statistics, step, rng
+    const auto it = b.tensors.find(name);
+    M2C_CHECK(it != b.tensors.end(), "'", b_path, "' has no tensor '", name, "' of '", a_path, "'");
+    M2C_CHECK(it->second.dtype == t.dtype && it->second.shape == t.shape && it->second.bytes == t.bytes,
+              "'", name, "' differs between '", a_path, "' and '", b_path,
+              "': the pose codes of the one are not the other's");
+    ++n;
+  }
+  M2C_CHECK(n > 0, "'", a_path, "' holds no model tensor");
+}
+
 StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   const train::RunConfig cfg = train::load_run_config(resolve_config_path(s.config), s.overrides);
   const io::Json resolved = train::run_config_to_json(cfg);
@@ -86,7 +111,7 @@ StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   io::make_dirs(s.run_dir);
   io::atomic_write_text(started, io::Json{{"key", key}}.dump() + "\n");
   log_info("[", s.name, "] training ", cfg.type(), " into ", s.run_dir, resume ? " (resuming)" : "");
-  train::train_run(cfg, s.run_dir, resume);
+  train::train_run(cfg, s.run_dir, resume, s.options);
   mark_stage_done(marker, key, outs);
   return r;
 }

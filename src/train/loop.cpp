@@ -343,6 +343,7 @@ LoopResult run_loop(Task& task, const LoopConfig& cfg, const io::Json& config,
   for (int64_t epoch = ts.epoch; epoch < cfg.epochs; ++epoch) {
     const std::vector<int64_t> order = epoch_order(n, cfg.sampler, cfg.seed, epoch);
     for (int64_t b = batch_in_epoch; b < nb; ++b) {
+      apply_thread_request();  // a stage beside this one may have ended and left its cores
       if (cfg.max_steps > 0 && step >= cfg.max_steps) {
         ts.step = step;
         save(epoch, b, false);

@@ -280,14 +280,15 @@ models::Model load_trained_model(const std::string& run_dir, const std::string& 
 
 namespace {
 
-TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool resume, dist::Comm& comm) {
+TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool resume,
+                            const TrainRunOptions& opts, dist::Comm& comm) {
   check_resources(c);
   if (c.train.threads > 0) set_num_threads(c.train.threads);
   const bool root = comm.is_root();
   if (root) io::make_dirs(run_dir);
   const io::Json resolved = run_config_to_json(c);
   if (!resume && root) write_run_dir_config(c, run_dir);
-  std::unique_ptr<Task> task = make_task(c, resume);
+  std::unique_ptr<Task> task = make_task(c, resume, opts);
   TrainRunResult r;
   r.run_dir = run_dir;
   r.loop = run_loop(*task, c.train, resolved, run_dir, resume, &comm);
@@ -297,9 +298,10 @@ TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool
 
 }  // namespace
 
-TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume) {
+TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume,
+                         const TrainRunOptions& opts) {
   dist::Comm& comm = dist::world();
-  if (comm.size() == 1) return train_run_on(c, run_dir, resume, comm);
+  if (comm.size() == 1) return train_run_on(c, run_dir, resume, opts, comm);
   // Data parallel: rank 0 alone logs, shows progress and prints; an error on any rank ends all
   // of them (the others may be waiting in a collective).
   if (!comm.is_root()) {
@@ -307,7 +309,7 @@ TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool re
     if (!std::freopen("/dev/null", "w", stdout)) log_warn("rank ", comm.rank(), ": cannot silence stdout");
   }
   try {
-    return train_run_on(c, run_dir, resume, comm);
+    return train_run_on(c, run_dir, resume, opts, comm);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error%s: %s\n",
                  comm.is_root() ? "" : str_cat(" (rank ", comm.rank(), ")").c_str(), e.what());

@@ -284,13 +284,18 @@ class M2cTask : public Task {
 // SM-GPT / Motion GPT: pose codes of the GPT windows + music features or M2C codes.
 class GptTask : public Task {
  public:
-  GptTask(const RunConfig& c, bool resume) : cfg_(c), model_(fresh_model(c, resume)) {
+  // codes_run: TrainRunOptions::pose_codes_run (the stage-1 run of data.pose_vqvae_run), or "".
+  GptTask(const RunConfig& c, bool resume, const std::string& codes_run)
+      : cfg_(c), model_(fresh_model(c, resume)) {
     const auto& g = c.model.smgpt;
     const auto& d = c.gpt_data;
     RunConfig pcfg;
-    pose_ = load_trained_model(d.pose_vqvae_run, "pose_vqvae", &pcfg);
+    pose_ = load_trained_model(codes_run.empty() ? d.pose_vqvae_run : codes_run, "pose_vqvae", &pcfg);
     const auto& pm = pcfg.model.pose_vqvae;
-    if (pm.stage != 2)
+    if (!codes_run.empty())
+      log_info("smgpt: pose codes from '", codes_run, "' (the encoder and codebook of '",
+               d.pose_vqvae_run, "', which is still training)");
+    else if (pm.stage != 2)
       log_warn("smgpt: the pose VQ-VAE run '", d.pose_vqvae_run,
                "' is stage 1 (no root velocity); generated dances will not travel");
     M2C_CHECK(pm.l_bins == g.vocab_up && pm.l_bins == g.vocab_down, "smgpt: model.vocab_up/down (",
@@ -470,10 +475,10 @@ class GptTask : public Task {
 
 }  // namespace
 
-std::unique_ptr<Task> make_task(const RunConfig& c, bool resume) {
+std::unique_ptr<Task> make_task(const RunConfig& c, bool resume, const TrainRunOptions& opts) {
   if (c.type() == "pose_vqvae") return std::make_unique<PoseVqvaeTask>(c, resume);
   if (c.type() == "m2c") return std::make_unique<M2cTask>(c, resume);
-  if (c.type() == "smgpt") return std::make_unique<GptTask>(c, resume);
+  if (c.type() == "smgpt") return std::make_unique<GptTask>(c, resume, opts.pose_codes_run);
   models::check_model_type(c.type());
   M2C_FAIL("make_task: no task for model type '", c.type(), "'");
 }

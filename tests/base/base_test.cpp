@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <thread>
 
 #include "m2c/base/error.h"
 #include "m2c/base/log.h"
@@ -119,6 +120,36 @@ TEST(CpuBudget, IsWithinAffinityAndQuota) {
 }  // namespace m2c
 
 namespace m2c {
+
+// request_threads: the named thread takes the count at its next apply_thread_request, once; no
+// other thread does, and a thread with no request keeps its count.
+TEST(RequestThreads, TheNamedThreadTakesItAtItsNextApply) {
+  int seen[4] = {0, 0, 0, 0};
+  std::thread worker([&] {
+    set_num_threads(1);
+    apply_thread_request();  // nothing for this thread yet
+    seen[0] = num_threads();
+    request_threads(std::this_thread::get_id(), 3);
+    seen[1] = num_threads();  // not before the apply
+    apply_thread_request();
+    seen[2] = num_threads();
+    set_num_threads(1);
+    apply_thread_request();  // taken once
+    seen[3] = num_threads();
+  });
+  worker.join();
+  EXPECT_EQ(seen[0], 1);
+  EXPECT_EQ(seen[1], 1);
+  EXPECT_EQ(seen[2], 3);
+  EXPECT_EQ(seen[3], 1);
+  const int before = num_threads();
+  std::thread other([] {});
+  const std::thread::id gone = other.get_id();
+  other.join();
+  request_threads(gone, before + 1);  // for another thread: this one keeps its count
+  apply_thread_request();
+  EXPECT_EQ(num_threads(), before);
+}
 
 // run_pair: both pieces run, on two threads when there are two (each with a share of one, so
 // its own loops see one thread and no parallel region), one after the other inside a parallel

@@ -9,7 +9,9 @@
 #include "common/test_util.h"
 #include "m2c/io/file.h"
 #include "m2c/io/npy.h"
+#include "m2c/io/safetensors.h"
 #include "m2c/pipeline/pipeline.h"
+#include "m2c/train/loop.h"
 #include "m2c/train/run.h"
 #include "train/synth_runs.h"
 
@@ -58,6 +60,64 @@ TEST(Stages, AFinishedRunWithTheSameKeyIsReusedFromASiblingFolder) {
   m2c::io::atomic_write_text(m2c::train::metrics_path(a.run_dir), "{}\n");
   EXPECT_EQ(p::find_finished_run(d + "/runs", a.key), "");
   EXPECT_EQ(p::find_finished_run(d + "/no_such_dir", a.key), "");
+}
+
+// TrainRunOptions::pose_codes_run (m2c demo's SM-GPT beside stage 2): stage 2 keeps stage 1's
+// encoder and codebook bit for bit, so a GPT that takes its codes from the stage-1 run is the
+// same run, tensor for tensor; check_same_encoder accepts that pair and nothing else.
+TEST(Stages, GptCodesFromTheStageOneRunTrainTheSameGpt) {
+  using m2c::testing::trained_run;
+  const std::string s1 = trained_run("pose_vqvae"), s2 = trained_run("pose_vqvae_root");
+  EXPECT_NO_THROW(p::check_same_encoder(s1, s2));
+  EXPECT_THROW(p::check_same_encoder(s1, trained_run("m2c")), m2c::Error);  // no such tensors
+  m2c::io::Safetensors changed = m2c::io::read_safetensors(m2c::train::checkpoint_path(s2));
+  bool flipped = false;
+  for (auto& [name, t] : changed.tensors)
+    if (!flipped && name.find("encoders") != std::string::npos && name.rfind("state.", 0) != 0) {
+      for (size_t i = 3; i < t.bytes.size(); i += 4) t.bytes[i] ^= 0x40;  // every weight's exponent
+      flipped = true;
+    }
+  ASSERT_TRUE(flipped);
+  const std::string d = m2c::testing::scratch_dir("pipeline_codes_run");  // s2 with that encoder
+  m2c::io::write_safetensors(m2c::train::checkpoint_path(d), changed);
+  fs::copy_file(m2c::train::run_config_path(s2), m2c::train::run_config_path(d),
+                fs::copy_options::overwrite_existing);
+  try {
+    p::check_same_encoder(s1, d);
+    ADD_FAILURE() << "a changed encoder passed";
+  } catch (const m2c::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("differs"), std::string::npos) << e.what();
+  }
+
+  m2c::io::Json j = m2c::testing::micro_config(
+      "smgpt", {{"pose_vqvae_root", s2}, {"m2c", trained_run("m2c")}});
+  j["train"]["epochs"] = 1;
+  const m2c::train::RunConfig c = m2c::train::run_config_from_json(j);
+  const std::string da = m2c::testing::scratch_dir("codes_from_stage2"),
+                    db = m2c::testing::scratch_dir("codes_from_stage1");
+  m2c::train::train_run(c, da, false);
+  m2c::train::TrainRunOptions opts;
+  opts.pose_codes_run = s1;
+  m2c::train::train_run(c, db, false, opts);
+  const m2c::io::Safetensors a = m2c::io::read_safetensors(m2c::train::checkpoint_path(da));
+  const m2c::io::Safetensors b = m2c::io::read_safetensors(m2c::train::checkpoint_path(db));
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  for (const auto& [name, t] : a.tensors) {
+    ASSERT_TRUE(b.tensors.count(name)) << name;
+    EXPECT_EQ(t.bytes, b.tensors.at(name).bytes) << name;
+  }
+  EXPECT_GT(a.tensors.size(), 10u);
+  // The option is what made the codes: another encoder's codes train another GPT.
+  opts.pose_codes_run = d;
+  const std::string dc = m2c::testing::scratch_dir("codes_from_other");
+  m2c::train::train_run(c, dc, false, opts);
+  const m2c::io::Safetensors o = m2c::io::read_safetensors(m2c::train::checkpoint_path(dc));
+  int differ = 0;
+  for (const auto& [name, t] : a.tensors) differ += o.tensors.count(name) && t.bytes != o.tensors.at(name).bytes;
+  EXPECT_GT(differ, 0);
+  // The run records data.pose_vqvae_run (stage 2), whichever run made the codes.
+  EXPECT_EQ(m2c::train::load_run_dir_config(db).gpt_data.pose_vqvae_run,
+            m2c::train::load_run_dir_config(da).gpt_data.pose_vqvae_run);
 }
 
 TEST(Demo, ValDropPerEpochIsTheRelativeSlopeOfTheLastFiveEpochs) {

@@ -6,12 +6,20 @@
 #include <functional>
 #include <optional>
 #include <string>
+#include <thread>
 
 namespace m2c {
 
 int num_threads();            // threads OpenMP loops will use
 void set_num_threads(int n);  // n <= 0: leave the OpenMP default (OMP_NUM_THREADS or cores)
 bool in_parallel_region();
+
+// Hands a thread count to another thread: request_threads(id, n) from any thread; the thread
+// `id` takes it (set_num_threads(n)) at its next apply_thread_request(), which the training loop
+// calls before every step. For work that runs beside another and takes over its cores when that
+// one ends (m2c demo: SM-GPT beside pose VQ-VAE stage 2). Thread counts never change results.
+void request_threads(std::thread::id id, int n);
+void apply_thread_request();
 
 // Runs two independent pieces of work side by side on two threads of one OpenMP region, the
 // first on num_threads() / 2 threads of its own and the second on the rest (a nested team when

@@ -17,6 +17,7 @@
 #include "m2c/eval/evaluate.h"
 #include "m2c/io/config.h"
 #include "m2c/pipeline/report.h"
+#include "m2c/train/run.h"
 
 namespace m2c::pipeline {
 
@@ -33,6 +34,7 @@ std::string resolve_config_path(const std::string& path);
 struct TrainStage {
   std::string name, config, run_dir;
   std::vector<std::string> overrides;
+  train::TrainRunOptions options = {};  // not part of the stage key (they do not change the run)
 };
 struct StageRun {
   std::string key;      // the stage key
@@ -45,6 +47,13 @@ std::string train_stage_key(const TrainStage& s, const std::string& upstream_key
 // A finished run under runs_dir (one level: runs_dir/*/stage.json) with this key, "" if none
 // (first in name order when several).
 std::string find_finished_run(const std::string& runs_dir, const std::string& key);
+// The run that run_train_stage(s, upstream_key) would reuse (s.run_dir or a sibling), "" when
+// it would train.
+std::string finished_stage_run(const TrainStage& s, const std::string& upstream_key);
+// Throws unless every model tensor of stage-1 run `from`'s checkpoint (encoders, codebooks,
+// decoders: everything but the training state) is in run `to`'s checkpoint with the same bytes:
+// the check behind TrainRunOptions::pose_codes_run (a stage 2 froze what it took from stage 1).
+void check_same_encoder(const std::string& from, const std::string& to);
 
 // The synthetic corpus and its cache the way `m2c demo` makes them (out/corpus, out/cache,
 // markers out/stages/{synth,prepare}.json), reused when done. `key` is the prepare stage key,

@@ -138,15 +138,27 @@ ResourceEstimate estimate_resources(const RunConfig& c);
 // estimate and the limit.
 void check_resources(const RunConfig& c);
 
+// What a run may be given besides its config: nothing here changes what it trains, so none of it
+// is in the run's config or stage key.
+struct TrainRunOptions {
+  // smgpt: the run whose pose VQ-VAE encodes the training windows, instead of data.pose_vqvae_run.
+  // Only for a run whose encoder and codebook are bit for bit data.pose_vqvae_run's: the stage-1
+  // run that stage 2 was trained from (stage 2 freezes both), before stage 2 has finished. The
+  // codes, and so the trained GPT, are then the same; the caller checks the weights once both
+  // exist (pipeline::check_same_encoder; m2c demo trains SM-GPT beside stage 2 this way).
+  std::string pose_codes_run;
+};
+
 // Builds the task of c.type() (loads the cache and frozen models). `resume` skips init_from.
-std::unique_ptr<Task> make_task(const RunConfig& c, bool resume);
+std::unique_ptr<Task> make_task(const RunConfig& c, bool resume, const TrainRunOptions& opts = {});
 
 struct TrainRunResult {
   LoopResult loop;
   std::string run_dir;
 };
 // The whole of `m2c train`: resource check, RUN_DIR/config.json, the task, the loop.
-TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume);
+TrainRunResult train_run(const RunConfig& c, const std::string& run_dir, bool resume,
+                         const TrainRunOptions& opts = {});
 
 // ---- shared with generate ----
 // The music feature array of a cache entry (T, n_feat), float32; checks the preset is in the
