@@ -100,42 +100,17 @@ StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   }
   // A run killed mid-way resumes when it was started with the same key.
   bool resume = false;
-  std::string started_key;
   if (io::file_exists(started) && io::file_exists(train::checkpoint_path(s.run_dir))) {
     try {
-      started_key = io::parse_json_text(io::read_text_file(started), started).value("key", "");
-    } catch (const Error&) {
-      started_key.clear();
-    }
-    resume = started_key == key;
-  }
-  // A run started here with fewer epochs of this very stage (its key is that of this config with
-  // its own train.epochs, from the same upstream) trains on to the new count: the loop resumes
-  // bit-identically and every learning-rate schedule is a function of the epoch or step alone,
-  // so the result is the run trained for the new count from the start.
-  int64_t from_epochs = 0;
-  if (!resume && !started_key.empty()) {
-    try {
-      const train::RunConfig old = train::load_run_dir_config(s.run_dir);
-      train::RunConfig same = cfg;
-      same.train.epochs = old.train.epochs;
-      if (old.train.epochs < cfg.train.epochs &&
-          config_key(train::run_config_to_json(same), upstream_key) == started_key) {
-        resume = true;
-        from_epochs = old.train.epochs;
-        r.extended_from = from_epochs;
-      }
+      const io::Json j = io::parse_json_text(io::read_text_file(started), started);
+      resume = j.value("key", "") == key;
     } catch (const Error&) {
       resume = false;
     }
   }
   io::make_dirs(s.run_dir);
   io::atomic_write_text(started, io::Json{{"key", key}}.dump() + "\n");
-  if (from_epochs > 0)
-    log_info("[", s.name, "] training ", cfg.type(), " on from ", from_epochs, " to ", cfg.train.epochs,
-             " epochs in ", s.run_dir, " (the same config otherwise)");
-  else
-    log_info("[", s.name, "] training ", cfg.type(), " into ", s.run_dir, resume ? " (resuming)" : "");
+  log_info("[", s.name, "] training ", cfg.type(), " into ", s.run_dir, resume ? " (resuming)" : "");
   train::train_run(cfg, s.run_dir, resume, s.options);
   mark_stage_done(marker, key, outs);
   return r;

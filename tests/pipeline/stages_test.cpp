@@ -62,38 +62,6 @@ TEST(Stages, AFinishedRunWithTheSameKeyIsReusedFromASiblingFolder) {
   EXPECT_EQ(p::find_finished_run(d + "/no_such_dir", a.key), "");
 }
 
-// A stage run with fewer epochs trains on to the new count (the same tensors as a run trained
-// for that count from the start); not when its upstream or the rest of its config differ.
-TEST(Stages, ARunWithFewerEpochsTrainsOnToTheNewCount) {
-  const std::string d = m2c::testing::scratch_dir("pipeline_extend");
-  fs::remove_all(d + "/a");
-  fs::remove_all(d + "/b");
-  m2c::io::Json j = m2c::testing::micro_config("pose_vqvae", {});
-  j["train"]["epochs"] = 1;
-  const std::string cfg = d + "/pose.json";
-  m2c::io::atomic_write_text(cfg, j.dump(2));
-  const p::StageRun one = p::run_train_stage({"one", cfg, d + "/a/run", {}}, "up");
-  EXPECT_EQ(one.extended_from, 0);
-  const p::StageRun two = p::run_train_stage({"two", cfg, d + "/a/run", {"train.epochs=2"}}, "up");
-  EXPECT_FALSE(two.reused);
-  EXPECT_EQ(two.extended_from, 1);
-  EXPECT_EQ(two.key, p::train_stage_key({"x", cfg, "", {"train.epochs=2"}}, "up"));
-  EXPECT_EQ(p::find_finished_run(d + "/a", two.key), d + "/a/run");
-  const p::StageRun fresh = p::run_train_stage({"fresh", cfg, d + "/b/run", {"train.epochs=2"}}, "up");
-  EXPECT_EQ(fresh.extended_from, 0);
-  const m2c::io::Safetensors a = m2c::io::read_safetensors(m2c::train::checkpoint_path(two.run_dir));
-  const m2c::io::Safetensors b = m2c::io::read_safetensors(m2c::train::checkpoint_path(fresh.run_dir));
-  ASSERT_EQ(a.tensors.size(), b.tensors.size());
-  for (const auto& [name, t] : a.tensors) {
-    ASSERT_TRUE(b.tensors.count(name)) << name;
-    EXPECT_EQ(t.bytes, b.tensors.at(name).bytes) << name << " differs from the 2-epoch run";
-  }
-  // Three epochs from another upstream, or with another seed: trained from the start.
-  EXPECT_EQ(p::run_train_stage({"other up", cfg, d + "/a/run", {"train.epochs=3"}}, "other").extended_from, 0);
-  EXPECT_EQ(p::run_train_stage({"seed", cfg, d + "/b/run", {"train.epochs=3", "train.seed=9"}}, "up").extended_from,
-            0);
-}
-
 // TrainRunOptions::pose_codes_run (m2c demo's SM-GPT beside stage 2): stage 2 keeps stage 1's
 // encoder and codebook bit for bit, so a GPT that takes its codes from the stage-1 run is the
 // same run, tensor for tensor; check_same_encoder accepts that pair and nothing else.

@@ -40,11 +40,7 @@ struct StageRun {
   std::string key;      // the stage key
   std::string run_dir;  // the run to use downstream (s.run_dir or a reused sibling)
   bool reused = false;  // finished earlier (not trained now)
-  int64_t extended_from = 0;  // trained on from a run of this stage with that many epochs, or 0
 };
-// Trains stage s unless a run with its key is done (in s.run_dir or a sibling folder: reused).
-// A run of it killed mid-way resumes; a run of it with fewer train.epochs (the same config and
-// upstream otherwise) trains on to the new count, the same bits as training it from the start.
 StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key);
 // The stage key of `s` without running anything.
 std::string train_stage_key(const TrainStage& s, const std::string& upstream_key);
