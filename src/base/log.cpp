@@ -13,6 +13,10 @@ namespace m2c {
 namespace {
 std::atomic<int> g_level{static_cast<int>(LogLevel::kInfo)};
 std::mutex g_mu;
+// Progress bars alive: while more than one is (stages training side by side), none redraws its
+// line in place, or the bars would overwrite each other; each prints plain lines instead.
+std::atomic<int> g_live_bars{0};
+bool g_line_open = false;  // guarded by g_mu: a bar's line drawn in place, without its newline
 }  // namespace
 
 void set_log_level(LogLevel level) { g_level = static_cast<int>(level); }
@@ -22,6 +26,8 @@ void log_line(LogLevel level, const std::string& msg) {
   if (static_cast<int>(level) < g_level.load()) return;
   static const char* kTags[] = {"debug", "info", "warn", "error", ""};
   std::lock_guard<std::mutex> lock(g_mu);
+  if (g_line_open) std::fprintf(stderr, "\n");  // below a bar's line, not on it
+  g_line_open = false;
   std::fprintf(stderr, "[%s] %s\n", kTags[static_cast<int>(level)], msg.c_str());
   std::fflush(stderr);
 }
@@ -41,11 +47,20 @@ std::string format_duration(double s) {
 
 Progress::Progress(std::string label, int64_t total, double plain_interval_s)
     : label_(std::move(label)), total_(total), plain_interval_s_(plain_interval_s),
-      tty_(isatty(STDERR_FILENO) == 1), start_(std::chrono::steady_clock::now()), last_draw_(start_) {}
+      tty_(isatty(STDERR_FILENO) == 1), start_(std::chrono::steady_clock::now()), last_draw_(start_) {
+  ++g_live_bars;
+}
 
 Progress::~Progress() {
-  if (!finished_ && tty_ && log_level() <= LogLevel::kInfo) std::fprintf(stderr, "\n");
+  --g_live_bars;
+  std::lock_guard<std::mutex> lock(g_mu);
+  if (!finished_ && g_line_open && log_level() <= LogLevel::kInfo) {
+    std::fprintf(stderr, "\n");
+    g_line_open = false;
+  }
 }
+
+bool Progress::in_place() const { return tty_ && g_live_bars.load() == 1; }
 
 double Progress::elapsed_s() const {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
@@ -56,7 +71,7 @@ void Progress::update(int64_t done, const std::string& status) {
   status_ = status;
   const auto now = std::chrono::steady_clock::now();
   const double since = std::chrono::duration<double>(now - last_draw_).count();
-  if (since < (tty_ ? 0.2 : plain_interval_s_)) return;
+  if (since < (in_place() ? 0.2 : plain_interval_s_)) return;
   last_draw_ = now;
   draw(false);
 }
@@ -74,7 +89,7 @@ void Progress::draw(bool final_line) {
   const double frac = total_ > 0 ? std::min(1.0, double(done_) / double(total_)) : 1.0;
   const double eta = frac > 0 ? el * (1 - frac) / frac : NAN;
   std::lock_guard<std::mutex> lock(g_mu);
-  if (tty_) {
+  if (in_place()) {
     const int width = 24;
     const int fill = int(frac * width + 0.5);
     std::string bar(fill, '#');
@@ -83,7 +98,10 @@ void Progress::draw(bool final_line) {
                  (long long)done_, (long long)total_, format_duration(el).c_str(),
                  final_line ? "0s" : format_duration(eta).c_str(), status_.c_str());
     if (final_line) std::fprintf(stderr, "\n");
+    g_line_open = !final_line;
   } else {
+    if (g_line_open) std::fprintf(stderr, "\n");  // end the other bar's line first
+    g_line_open = false;
     std::fprintf(stderr, "[%s] %lld/%lld (%.0f%%) elapsed %s eta %s %s\n", label_.c_str(),
                  (long long)done_, (long long)total_, 100 * frac, format_duration(el).c_str(),
                  final_line ? "0s" : format_duration(eta).c_str(), status_.c_str());

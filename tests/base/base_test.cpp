@@ -1,8 +1,14 @@
 // Tests of the base layer: error formatting, the RNG's determinism and state round trip.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <termios.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <string>
 #include <thread>
 
 #include "m2c/base/error.h"
@@ -120,6 +126,55 @@ TEST(CpuBudget, IsWithinAffinityAndQuota) {
 }  // namespace m2c
 
 namespace m2c {
+
+// Progress on a terminal (a pty as stderr, without output processing): one bar redraws its line
+// in place ('\r'); while two are alive (stages side by side) each prints plain lines, the
+// in-place line of the first ended before them, so neither bar overwrites the other.
+TEST(Progress, TwoBarsOnATerminalPrintPlainLines) {
+  const int master = posix_openpt(O_RDWR | O_NOCTTY);
+  ASSERT_GE(master, 0);
+  ASSERT_EQ(grantpt(master), 0);
+  ASSERT_EQ(unlockpt(master), 0);
+  const int slave = open(ptsname(master), O_RDWR | O_NOCTTY);
+  ASSERT_GE(slave, 0);
+  termios t;
+  ASSERT_EQ(tcgetattr(slave, &t), 0);
+  t.c_oflag &= ~static_cast<tcflag_t>(OPOST);  // no "\n" -> "\r\n"
+  ASSERT_EQ(tcsetattr(slave, TCSANOW, &t), 0);
+  std::fflush(stderr);
+  const int saved = dup(STDERR_FILENO);
+  ASSERT_EQ(dup2(slave, STDERR_FILENO), STDERR_FILENO);
+  auto drain = [&] {
+    std::fflush(stderr);
+    std::string out;
+    char buf[4096];
+    fcntl(master, F_SETFL, O_NONBLOCK);
+    for (ssize_t n; (n = read(master, buf, sizeof buf)) > 0;) out.append(buf, static_cast<size_t>(n));
+    return out;
+  };
+  std::string alone, both;
+  {
+    Progress a("alone", 10, 0.0);
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    a.update(3, "x");
+    alone = drain();
+    Progress b("second", 10, 0.0);
+    a.update(4, "y");
+    b.update(1, "z");
+    b.finish();
+    a.finish();
+    both = drain();
+  }
+  dup2(saved, STDERR_FILENO);
+  close(saved);
+  close(slave);
+  close(master);
+  EXPECT_NE(alone.find("\ralone ["), std::string::npos) << alone;
+  EXPECT_EQ(both.find('\r'), std::string::npos) << both;
+  EXPECT_EQ(both.rfind("\n[alone] 4/10", 0), 0u) << both;  // the in-place line ended first
+  EXPECT_NE(both.find("[second] 1/10 (10%)"), std::string::npos) << both;
+  EXPECT_NE(both.find("[alone] 10/10 (100%)"), std::string::npos) << both;
+}
 
 // request_threads: the named thread takes the count at its next apply_thread_request, once; no
 // other thread does, and a thread with no request keeps its count.

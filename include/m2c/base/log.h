@@ -23,7 +23,9 @@ template <class... A>
 void log_debug(const A&... a) { if (log_level() <= LogLevel::kDebug) log_line(LogLevel::kDebug, str_cat(a...)); }
 
 // A progress display for `total` units of work named `label`. update() is cheap to call often:
-// it redraws at most every 0.2 s on a terminal and every `plain_interval_s` otherwise.
+// it redraws at most every 0.2 s on a terminal (its line in place, while no other bar is alive)
+// and otherwise prints a plain line every `plain_interval_s` (two stages training side by side
+// each print their lines).
 class Progress {
  public:
   Progress(std::string label, int64_t total, double plain_interval_s = 5.0);
@@ -39,6 +41,7 @@ class Progress {
 
  private:
   void draw(bool final_line);
+  bool in_place() const;  // redraw one line with '\r': on a TTY while no other bar is alive
   std::string label_;
   int64_t total_, done_ = 0;
   std::string status_;
