@@ -53,11 +53,18 @@ std::string find_finished_run(const std::string& runs_dir, const std::string& ke
   return "";
 }
 
-std::string finished_stage_run(const TrainStage& s, const std::string& upstream_key) {
-  const std::string key = train_stage_key(s, upstream_key);
-  if (stage_done(s.run_dir + "/stage.json", key, run_outputs(s.run_dir))) return s.run_dir;
-  const fs::path parent = fs::path(s.run_dir).parent_path();
+namespace {
+// The finished run with this key that a stage training into run_dir reuses: run_dir itself, else
+// a sibling folder (find_finished_run); "" when there is none.
+std::string finished_run_for(const std::string& run_dir, const std::string& key) {
+  if (stage_done(run_dir + "/stage.json", key, run_outputs(run_dir))) return run_dir;
+  const fs::path parent = fs::path(run_dir).parent_path();
   return parent.empty() ? "" : find_finished_run(parent.string(), key);
+}
+}  // namespace
+
+std::string finished_stage_run(const TrainStage& s, const std::string& upstream_key) {
+  return finished_run_for(s.run_dir, train_stage_key(s, upstream_key));
 }
 
 void check_same_encoder(const std::string& from, const std::string& to) {
@@ -83,20 +90,15 @@ StageRun run_train_stage(const TrainStage& s, const std::string& upstream_key) {
   const std::string& key = r.key;
   const std::string marker = s.run_dir + "/stage.json", started = s.run_dir + "/stage_started.json";
   const std::vector<std::string> outs = run_outputs(s.run_dir);
-  if (stage_done(marker, key, outs)) {
+  const std::string done = finished_run_for(s.run_dir, key);
+  if (!done.empty()) {
+    r.run_dir = done;
     r.reused = true;
-    log_info("[", s.name, "] done earlier (", s.run_dir, "), reused");
+    if (done == s.run_dir)
+      log_info("[", s.name, "] done earlier (", s.run_dir, "), reused");
+    else
+      log_info("[", s.name, "] the same run (key ", key, ") is done in ", done, ", reused");
     return r;
-  }
-  const fs::path parent = fs::path(s.run_dir).parent_path();
-  if (!parent.empty()) {
-    const std::string other = find_finished_run(parent.string(), key);
-    if (!other.empty()) {
-      r.run_dir = other;
-      r.reused = true;
-      log_info("[", s.name, "] the same run (key ", key, ") is done in ", other, ", reused");
-      return r;
-    }
   }
   // A run killed mid-way resumes when it was started with the same key.
   bool resume = false;
