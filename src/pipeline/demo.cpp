@@ -149,6 +149,7 @@ struct Reconstruction {
   std::string whole, body_gt_root, gt_body_root;  // prediction folders
   double r2_up = 0, r2_down = 0;
   std::vector<PoseTokens> codes;  // the GT dances' codes
+  std::vector<std::vector<double>> gt_root, dec_root;  // per dance, (Tm, 3): the GT and decoded root paths
 };
 Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cache& cache,
                                    const std::vector<std::string>& seqs, const std::string& rows_dir) {
@@ -157,7 +158,7 @@ Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cach
   const motion::RootMode mode = pc.model.pose_vqvae.stage == 2 ? motion::RootMode::kVelocity : motion::RootMode::kZero;
   const int64_t hop = pc.model.pose_vqvae.hop();
   Reconstruction rec{rows_dir + "/gt_codes_decoded", rows_dir + "/decoded_body_gt_root",
-                     rows_dir + "/gt_body_decoded_root", 0, 0, {}};
+                     rows_dir + "/gt_body_decoded_root", 0, 0, {}, {}, {}};
   for (const auto* d : {&rec.whole, &rec.body_gt_root, &rec.gt_body_root}) io::make_dirs(*d);
   // Sums per (joint, axis) of the root-relative coordinates: x, x^2 of GT and (x - x^)^2.
   std::vector<double> sx(72, 0), sxx(72, 0), see(72, 0);
@@ -192,6 +193,12 @@ Reconstruction reconstruction_rows(const std::string& pose_run, const data::Cach
         see[static_cast<size_t>(k)] += e * e;
       }
     n += Tm;
+    std::vector<double>&gr = rec.gt_root.emplace_back(static_cast<size_t>(Tm * 3)), &dr = rec.dec_root.emplace_back(static_cast<size_t>(Tm * 3));
+    for (int64_t t = 0; t < Tm; ++t)
+      for (int a = 0; a < 3; ++a) {
+        gr[static_cast<size_t>(t * 3 + a)] = gt[static_cast<size_t>(t * 72 + a)];
+        dr[static_cast<size_t>(t * 3 + a)] = j[static_cast<size_t>(t * 72 + a)];
+      }
     io::write_npy_f32(rec.body_gt_root + "/" + s + ".npy", {Tm, 24, 3}, body_gt_root.data());
     io::write_npy_f32(rec.gt_body_root + "/" + s + ".npy", {Tm, 24, 3}, gt_body_root.data());
   }
@@ -324,7 +331,90 @@ double distinct_ngrams(const std::vector<PoseTokens>& seqs, int n) {
   return counted ? sum / static_cast<double>(counted) : NAN;
 }
 
+std::vector<MoveRootError> root_error_by_move(const std::vector<Choreography>& dances,
+                                              const std::vector<std::vector<double>>& gt_root,
+                                              const std::vector<std::vector<double>>& dec_root) {
+  M2C_CHECK(gt_root.size() == dances.size() && dec_root.size() == dances.size(), "root_error_by_move: ",
+            dances.size(), " choreographies, ", gt_root.size(), " GT and ", dec_root.size(), " decoded root paths");
+  std::map<std::string, MoveRootError> by;
+  double total_h = 0;
+  for (size_t i = 0; i < dances.size(); ++i) {
+    const Choreography& c = dances[i];
+    const std::vector<double>&g = gt_root[i], &d = dec_root[i];
+    M2C_CHECK(g.size() % 3 == 0 && d.size() % 3 == 0, "root_error_by_move: a root path is not (T, 3)");
+    const auto T = static_cast<int64_t>(std::min(g.size(), d.size()) / 3);
+    const auto nb = static_cast<int64_t>(c.beat_frames.size());
+    auto beat_frame = [&](int64_t b) {  // frame of beat b, clamped to the dance
+      if (b < 0) return int64_t{0};
+      return std::clamp(b < nb ? c.beat_frames[static_cast<size_t>(b)] : T - 1, int64_t{0}, T - 1);
+    };
+    for (size_t k = 0; k < c.moves.size(); ++k) {
+      const int64_t b0 = c.moves[k].first;
+      M2C_CHECK(k == 0 || b0 > c.moves[k - 1].first, "root_error_by_move: the moves' beats do not ascend");
+      const int64_t f0 = beat_frame(b0 - 1), f1 = k + 1 < c.moves.size() ? beat_frame(c.moves[k + 1].first - 1) : T - 1;
+      if (f1 <= f0) continue;
+      double e[3], gd[3];
+      for (int a = 0; a < 3; ++a) {
+        const size_t i0 = static_cast<size_t>(3 * f0 + a), i1 = static_cast<size_t>(3 * f1 + a);
+        gd[a] = g[i1] - g[i0];
+        e[a] = (d[i1] - d[i0]) - gd[a];
+      }
+      MoveRootError& m = by[c.moves[k].second];
+      m.move = c.moves[k].second;
+      ++m.segments;
+      m.gt_travel_h += std::hypot(gd[0], gd[2]);
+      m.error_h += std::hypot(e[0], e[2]);
+      m.error_v += e[1];
+      total_h += std::hypot(e[0], e[2]);
+    }
+  }
+  std::vector<MoveRootError> out;
+  for (auto& [name, m] : by) {
+    m.share_h = total_h > 0 ? m.error_h / total_h : 0.0;
+    const auto n = static_cast<double>(m.segments);
+    m.gt_travel_h /= n;
+    m.error_h /= n;
+    m.error_v /= n;
+    out.push_back(m);
+  }
+  std::stable_sort(out.begin(), out.end(), [](const MoveRootError& a, const MoveRootError& b) { return a.share_h > b.share_h; });
+  return out;
+}
+
 namespace {
+
+// The choreography of each of `seqs` from a synthetic corpus's synth_info.json (per sequence its
+// song and moves; per song its beat frames).
+std::vector<Choreography> synth_choreographies(const std::string& info_path, const std::vector<std::string>& seqs) {
+  const io::Json info = io::parse_json_text(io::read_text_file(info_path), info_path);
+  std::map<std::string, std::vector<int64_t>> beats;
+  for (const auto& s : info.at("songs")) beats[s.at("id").get<std::string>()] = s.at("beat_frames").get<std::vector<int64_t>>();
+  std::map<std::string, Choreography> by_seq;
+  for (const auto& q : info.at("sequences")) {
+    Choreography c;
+    const std::string music = q.at("music").get<std::string>();
+    M2C_CHECK(beats.count(music), "'", info_path, "': sequence ", q.at("name").get<std::string>(), " names song '", music,
+              "', which it does not list");
+    c.beat_frames = beats.at(music);
+    for (const auto& m : q.at("moves")) c.moves.emplace_back(m.at("beat").get<int64_t>(), m.at("move").get<std::string>());
+    by_seq[q.at("name").get<std::string>()] = std::move(c);
+  }
+  std::vector<Choreography> out;
+  for (const auto& s : seqs) {
+    const auto it = by_seq.find(s);
+    M2C_CHECK(it != by_seq.end(), "'", info_path, "' has no choreography of sequence ", s);
+    out.push_back(it->second);
+  }
+  return out;
+}
+
+io::Json root_by_move_json(const std::vector<MoveRootError>& v) {
+  io::Json a = io::Json::array();
+  for (const auto& m : v)
+    a.push_back({{"move", m.move}, {"segments", m.segments}, {"gt_travel_h", m.gt_travel_h},
+                 {"error_h", m.error_h}, {"error_v", m.error_v}, {"share_h", m.share_h}});
+  return a;
+}
 
 io::Json motion_json(const MotionStats& m) {
   return {{"dances", m.dances},       {"frames", m.frames},         {"body_std", m.body_std},
@@ -489,6 +579,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   res.recon_gt_body_root = evaluate_pred_dir(rec.gt_body_root, dirs);
   res.recon_r2_up = rec.r2_up;
   res.recon_r2_down = rec.r2_down;
+  res.recon_root_by_move = root_error_by_move(synth_choreographies(corpus + "/synth_info.json", test), rec.gt_root, rec.dec_root);
   {
     const data::GenreClassifier gc = fit_genre_classifier(cache);
     res.genre_accuracy = genre_accuracy(gc, cache, test, gen_dir);
@@ -546,6 +637,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
                                  {"decoded_body_gt_root", metric_set_json(res.recon_body_gt_root)},
                                  {"gt_body_decoded_root", metric_set_json(res.recon_gt_body_root)},
                                  {"reconstruction_r2", {{"up", res.recon_r2_up}, {"down", res.recon_r2_down}}},
+                                 {"reconstruction_root_by_move", root_by_move_json(res.recon_root_by_move)},
                                  {"genre_accuracy", {{"generated", res.genre_accuracy}, {"gt_test", res.gt_genre_accuracy}}},
                                  {"motion", {{"gt_test", motion_json(res.gt_motion)},
                                              {"model", motion_json(res.model_motion)},
@@ -765,6 +857,37 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
             "preset, feature columns 52-437 (onset, beat, tempogram) are zero, as in the reference, so beats reach "
             "M2C only through the MFCC and chroma.\n\n";
   }
+  // Where the root decoder goes wrong: the decoded root path of the GT's own codes, per move.
+  if (!res.recon_root_by_move.empty()) {
+    Table rt;
+    int64_t segments = 0;
+    for (const auto& m : res.recon_root_by_move) segments += m.segments;
+    for (const auto& m : res.recon_root_by_move)
+      rt.push_back({m.move, std::to_string(m.segments), fmt(m.gt_travel_h, 3), fmt(m.error_h, 3), fmt(m.error_v, 3),
+                    fmt(100.0 * m.share_h, 1) + " %"});
+    double top_share = 0;
+    int64_t top_segments = 0;
+    std::string top_names;
+    const size_t n_top = std::min<size_t>(3, res.recon_root_by_move.size());
+    for (size_t k = 0; k < n_top; ++k) {
+      const MoveRootError& m = res.recon_root_by_move[k];
+      top_share += m.share_h;
+      top_segments += m.segments;
+      top_names += (k ? (k + 1 == n_top ? " and " : ", ") : "") + m.move;
+    }
+    md << "## Where the decoded root path goes wrong (SYNTHETIC, GT test dances encoded + decoded, per move)\n\n"
+       << markdown_table({"move", "segments", "GT horizontal travel (m)", "decoded error, horizontal (m)",
+                          "decoded error, vertical (m, signed)", "share of the horizontal error"},
+                         rt)
+       << "\nEach move of the test choreographies (from `corpus/synth_info.json`) spans the frames from the beat before "
+          "its first beat to the beat before the next move; per segment, the error is the decoded root's displacement "
+          "minus the GT root's (means over the segments). "
+       << top_names << " carry " << fmt(100.0 * top_share, 0) << " % of the horizontal error in "
+       << fmt(100.0 * static_cast<double>(top_segments) / static_cast<double>(std::max<int64_t>(1, segments)), 0)
+       << " % of the segments. Stage 2's root decoder reads the root's motion from the lower-body codes alone; "
+          "these errors are what it adds, move by move, to a dance's drift (a segment's net GT travel is small for "
+          "moves that go out and back).\n\n";
+  }
   // The targets of issue 15, against the trivial baseline and GT first.
   struct Target {
     std::string what;
@@ -806,9 +929,16 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
         "itself; random codes come last.\n\n"
      << markdown_table({"target", "value", "bound", "result"}, tt) << "\n"
      << met << " of " << targets.size() << " targets met.";
-  if (!recon_fid_k.met())
-    md << " The pose VQ-VAE's reconstruction misses its own target; its decoder limits every generated dance (see "
-          "the two diagnostic rows for whether the body or the root path carries the error).";
+  if (!recon_fid_k.met()) {
+    md << " The pose VQ-VAE's reconstruction misses its own target; its decoder limits every generated dance";
+    const double body = res.recon_body_gt_root.fid_k, root = res.recon_gt_body_root.fid_k;
+    if (std::isfinite(body) && std::isfinite(root) && body <= recon_fid_k.bound && root > recon_fid_k.bound)
+      md << ". The root path carries the miss: the decoded body on the GT root path gives FID_k " << fmt(body, 1)
+         << " (within the bound), the GT body on the decoded root path " << fmt(root, 1)
+         << " (see where the decoded root path goes wrong, above).";
+    else
+      md << " (see the two diagnostic rows for whether the body or the root path carries the error).";
+  }
   if (std::isfinite(genre.got) && !genre.met())
     md << " A low generated-genre accuracy means the GPT does not follow the music's genre.";
   const MotionStats &gm = res.gt_motion, &mm = res.model_motion;

@@ -102,6 +102,18 @@ TEST(DemoSlow, ReducedDemoWritesReportFiguresViewerAndResumes) {
     EXPECT_DOUBLE_EQ(metrics["m2c_val_codes"]["perplexity"][i].get<double>(), r.m2c_val_perplexity[i]);
   }
   EXPECT_NE(md.find("M2C's codes on the held-out songs (its last validation): perplexity "), std::string::npos);
+  // The decoded root path per move: every move of the test choreographies, shares summing to 1.
+  ASSERT_FALSE(r.recon_root_by_move.empty());
+  double share = 0;
+  for (const auto& m : r.recon_root_by_move) {
+    EXPECT_GT(m.segments, 0) << m.move;
+    EXPECT_TRUE(std::isfinite(m.error_h) && m.error_h >= 0.0) << m.move;
+    share += m.share_h;
+    EXPECT_NE(md.find("| " + m.move + " | " + std::to_string(m.segments) + " |"), std::string::npos) << m.move;
+  }
+  EXPECT_NEAR(share, 1.0, 1e-9);
+  EXPECT_NE(md.find("## Where the decoded root path goes wrong"), std::string::npos);
+  EXPECT_EQ(metrics["reconstruction_root_by_move"].size(), r.recon_root_by_move.size());
 
   // Re-running reuses every stage: no checkpoint is rewritten and the table is the same.
   const auto t0 = fs::last_write_time(out + "/runs/smgpt/checkpoint.safetensors");

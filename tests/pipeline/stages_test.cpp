@@ -206,4 +206,44 @@ TEST(DemoReport, DistinctNgramsOfHandMadeCodes) {
   EXPECT_THROW(p::distinct_ngrams({{{1, 2}, {3}}}, 1), m2c::Error);
 }
 
+TEST(DemoReport, RootErrorByMoveOfHandMadePaths) {
+  // Dance 1 (100 frames, beats at 10, 30, ...): a walk from beat 0 (frames 0-30) and a jump from
+  // beat 2 (frames 30-99). The GT root walks +x 1 cm a frame throughout; the decoded one follows it
+  // to frame 30, then stops in x and rises 1 mm a frame.
+  std::vector<double> g1(300, 0.0), d1(300, 0.0);
+  for (int t = 0; t < 100; ++t) {
+    g1[static_cast<size_t>(3 * t)] = 0.01 * t;
+    d1[static_cast<size_t>(3 * t)] = 0.01 * std::min(t, 30);
+    d1[static_cast<size_t>(3 * t + 1)] = t > 30 ? 0.001 * (t - 30) : 0.0;
+  }
+  // Dance 2 (50 frames, beats at 10, 30): a walk from beat 1 (frames 10-49); the GT root stands,
+  // the decoded one drifts +z 2 mm a frame.
+  std::vector<double> g2(150, 0.0), d2(150, 0.0);
+  for (int t = 0; t < 50; ++t) d2[static_cast<size_t>(3 * t + 2)] = 0.002 * t;
+  const std::vector<p::Choreography> ch = {{{{0, "walk"}, {2, "jump"}}, {10, 30, 50, 70, 90}},
+                                           {{{1, "walk"}}, {10, 30}}};
+  const std::vector<p::MoveRootError> r = p::root_error_by_move(ch, {g1, g2}, {d1, d2});
+  ASSERT_EQ(r.size(), 2u);
+  EXPECT_EQ(r[0].move, "jump");  // the larger share first
+  EXPECT_EQ(r[0].segments, 1);
+  EXPECT_NEAR(r[0].gt_travel_h, 0.69, 1e-12);
+  EXPECT_NEAR(r[0].error_h, 0.69, 1e-12);
+  EXPECT_NEAR(r[0].error_v, 0.069, 1e-12);
+  EXPECT_NEAR(r[0].share_h, 0.69 / (0.69 + 0.078), 1e-12);
+  EXPECT_EQ(r[1].move, "walk");
+  EXPECT_EQ(r[1].segments, 2);
+  EXPECT_NEAR(r[1].gt_travel_h, (0.30 + 0.0) / 2, 1e-12);
+  EXPECT_NEAR(r[1].error_h, (0.0 + 0.078) / 2, 1e-12);
+  EXPECT_NEAR(r[1].error_v, 0.0, 1e-12);
+  EXPECT_NEAR(r[0].share_h + r[1].share_h, 1.0, 1e-12);
+  // Beats past the song's clamp to the last frame: the walk then spans frames 0-99 and the jump
+  // (99-99) is empty, so it is not counted. Bad input throws.
+  const std::vector<p::MoveRootError> past = p::root_error_by_move({{{{0, "walk"}, {9, "jump"}}, {10, 30}}}, {g1}, {d1});
+  ASSERT_EQ(past.size(), 1u);
+  EXPECT_EQ(past[0].move, "walk");
+  EXPECT_NEAR(past[0].error_h, 0.69, 1e-12);
+  EXPECT_THROW(p::root_error_by_move(ch, {g1}, {d1}), m2c::Error);
+  EXPECT_THROW(p::root_error_by_move({{{{2, "walk"}, {1, "jump"}}, {10, 30}}}, {g1}, {d1}), m2c::Error);
+}
+
 }  // namespace

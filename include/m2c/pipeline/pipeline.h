@@ -144,6 +144,30 @@ MotionStats motion_stats(const std::vector<std::string>& joint_files);
 using PoseTokens = std::pair<std::vector<int64_t>, std::vector<int64_t>>;  // up, down
 double distinct_ngrams(const std::vector<PoseTokens>& seqs, int n);
 
+// Where a decoded root path goes wrong, per move of a synthetic choreography (the demo's
+// diagnostic of the pose VQ-VAE's root decoder). A dance's move starting at beat b spans the
+// frames from the song's beat b - 1 (frame 0 for b = 0: the home pose's transition) to the beat
+// before the next move's start (the last frame for the last move): the keys of a move are reached
+// on its beats, so the motion into its first key is its own. Per segment: the GT root's
+// displacement over it and the decoded root's displacement error e = (d[f1] - d[f0]) - (g[f1] - g[f0]).
+struct Choreography {
+  std::vector<std::pair<int64_t, std::string>> moves;  // (first beat, move), ascending beats
+  std::vector<int64_t> beat_frames;                     // the song's beats, in frames
+};
+struct MoveRootError {
+  std::string move;
+  int64_t segments = 0;
+  double gt_travel_h = 0;  // mean horizontal (x, z) GT displacement over a segment, m
+  double error_h = 0;      // mean |e| in x, z, m
+  double error_v = 0;      // mean e in y (signed), m
+  double share_h = 0;      // this move's part of the summed horizontal error of all moves
+};
+// gt_root / dec_root: per dance, (T, 3) root positions, row-major; dance i's T is the shorter of
+// the two. Sorted by share_h, largest first.
+std::vector<MoveRootError> root_error_by_move(const std::vector<Choreography>& dances,
+                                              const std::vector<std::vector<double>>& gt_root,
+                                              const std::vector<std::vector<double>>& dec_root);
+
 struct StageConvergence {
   std::string name;
   int64_t epochs = 0;            // epochs with a val loss
@@ -158,6 +182,7 @@ struct DemoResult {
   MetricSet recon_body_gt_root;   // diagnostic: the decoded body on the GT root path
   MetricSet recon_gt_body_root;   // diagnostic: the GT body on the decoded root path
   double recon_r2_up = NAN, recon_r2_down = NAN;  // R^2 of the decoded root-relative joints
+  std::vector<MoveRootError> recon_root_by_move;   // diagnostic: the decoded root path per move
   // Generated dances classified by the corpus's nearest-centroid genre classifier (fit on the
   // train split) vs the test song's genre (chance 1 / genres), and the same for the GT test dances.
   double genre_accuracy = NAN, gt_genre_accuracy = NAN;
