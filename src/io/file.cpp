@@ -11,6 +11,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 
 #include "m2c/base/error.h"
 
@@ -89,6 +90,25 @@ void atomic_write(const std::string& path, std::span<const uint8_t> bytes) {
     const int e = errno;
     ::unlink(tmp.c_str());
     throw Error(str_cat("cannot rename '", tmp, "' to '", path, "': ", std::strerror(e)));
+  }
+}
+
+void replace_symlink(const std::string& target, const std::string& at) {
+  namespace fs = std::filesystem;
+  const fs::path t = fs::absolute(target);
+  std::error_code ec;
+  if (fs::is_symlink(at, ec) && fs::read_symlink(at, ec) == t && !ec) return;
+  static std::mutex mu;  // the temp name is per process: one link made at a time in it
+  const std::lock_guard<std::mutex> lock(mu);
+  const std::string tmp = str_cat(at, ".tmp.", ::getpid());
+  fs::remove(tmp, ec);
+  fs::create_symlink(t, tmp, ec);
+  if (ec) throw Error(str_cat("cannot create the link '", tmp, "' to '", t.string(), "': ", ec.message()));
+  if (::rename(tmp.c_str(), at.c_str()) != 0) {
+    const int e = errno;
+    ::unlink(tmp.c_str());
+    throw Error(str_cat("cannot rename '", tmp, "' to '", at, "': ", std::strerror(e)),
+                "is '" + at + "' a directory?");
   }
 }
 

@@ -430,12 +430,7 @@ std::vector<std::string> row_files(const std::string& dir, const std::vector<std
 
 void link_row(const std::string& out_dir, const std::vector<std::pair<std::string, std::string>>& name_target) {
   io::make_dirs(out_dir);
-  for (const auto& [name, target] : name_target) {
-    const std::string at = out_dir + "/" + name + ".npy";
-    std::error_code ec;
-    fs::remove(at, ec);
-    fs::create_symlink(fs::absolute(target), at);
-  }
+  for (const auto& [name, target] : name_target) io::replace_symlink(target, out_dir + "/" + name + ".npy");
 }
 
 std::vector<std::string> metric_cells(const MetricSet& m) {

@@ -185,23 +185,15 @@ std::vector<std::string> generate_split(const std::string& smgpt_run, const std:
   return seqs;
 }
 
-namespace {
-void link(const std::string& target, const std::string& at) {
-  std::error_code ec;
-  fs::remove(at, ec);
-  fs::create_symlink(fs::absolute(target), at);
-}
-}  // namespace
-
 EvalDirs make_eval_dirs(const std::string& cache_dir, const std::string& eval_dir) {
   const data::Cache cache(cache_dir);
   EvalDirs d{eval_dir + "/gt", eval_dir + "/music60"};
   io::make_dirs(d.gt);
   io::make_dirs(d.music);
-  for (const auto& s : cache.split("gt")) link(cache.joints_path(s), d.gt + "/" + s + ".npy");
+  for (const auto& s : cache.split("gt")) io::replace_symlink(cache.joints_path(s), d.gt + "/" + s + ".npy");
   for (const char* sp : {"gt", "test_set"})
     for (const auto& s : cache.split(sp))
-      link(cache.music_path(cache.music_of(s), "bailando60"), d.music + "/" + s + ".npy");
+      io::replace_symlink(cache.music_path(cache.music_of(s), "bailando60"), d.music + "/" + s + ".npy");
   return d;
 }
 

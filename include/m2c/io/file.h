@@ -19,6 +19,11 @@ void atomic_write_text(const std::string& path, const std::string& text);
 bool file_exists(const std::string& path);
 // Creates the directory and its parents; a no-op when it exists.
 void make_dirs(const std::string& path);
+// Makes `at` a symbolic link to the absolute path of `target`, atomically: a new link made at
+// "<at>.tmp.<pid>" is renamed over `at`, so a reader (another process listing or opening `at`)
+// finds the old entry or the new link, never no file, and two processes linking the same `at`
+// at once both succeed. A no-op when `at` already is that link.
+void replace_symlink(const std::string& target, const std::string& at);
 
 // Removes the atomic_write temp files "<name>.tmp.<pid>" directly in `dir` whose writer is gone:
 // no process has that pid (kill(pid, 0) fails with ESRCH), or it is this process (a pid reused

@@ -1,0 +1,88 @@
+// replace_symlink: the link it makes, its no-op on an existing one, and its atomicity against a
+// second process replacing the same link while this one reads and replaces it (parallel
+// `m2c ablate` processes on one --out relink the same evaluation folders).
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <string>
+
+#include "common/test_util.h"
+#include "m2c/base/error.h"
+#include "m2c/io/file.h"
+
+namespace fs = std::filesystem;
+
+namespace m2c::io {
+namespace {
+
+TEST(ReplaceSymlink, LinksToTheAbsoluteTargetAndKeepsAnExistingLink) {
+  const std::string d = m2c::testing::scratch_dir("replace_symlink");
+  fs::remove_all(d);
+  make_dirs(d);
+  atomic_write_text(d + "/a.txt", "a");
+  atomic_write_text(d + "/b.txt", "b");
+  const std::string at = d + "/link.npy";
+  replace_symlink(d + "/a.txt", at);
+  ASSERT_TRUE(fs::is_symlink(at));
+  EXPECT_EQ(fs::read_symlink(at), fs::absolute(d + "/a.txt"));
+  EXPECT_EQ(read_text_file(at), "a");
+  struct stat before {}, after {};
+  ASSERT_EQ(::lstat(at.c_str(), &before), 0);
+  replace_symlink(d + "/a.txt", at);  // the same link: left as it is
+  ASSERT_EQ(::lstat(at.c_str(), &after), 0);
+  EXPECT_EQ(before.st_ino, after.st_ino);
+  replace_symlink(d + "/b.txt", at);  // another target: replaced
+  EXPECT_EQ(read_text_file(at), "b");
+  atomic_write_text(d + "/plain.npy", "x");  // a regular file is replaced by the link too
+  replace_symlink(d + "/a.txt", d + "/plain.npy");
+  EXPECT_TRUE(fs::is_symlink(d + "/plain.npy"));
+  make_dirs(d + "/dir.npy");
+  EXPECT_THROW(replace_symlink(d + "/a.txt", d + "/dir.npy"), m2c::Error);
+  for (const auto& e : fs::directory_iterator(d))  // no temp link is left behind
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+}
+
+TEST(ReplaceSymlink, TwoProcessesRelinkingNeverLeaveItMissing) {
+  const std::string d = m2c::testing::scratch_dir("replace_symlink_race");
+  fs::remove_all(d);
+  make_dirs(d);
+  atomic_write_text(d + "/a.txt", "a");
+  atomic_write_text(d + "/b.txt", "b");
+  const std::string at = d + "/link.npy";
+  replace_symlink(d + "/a.txt", at);
+  constexpr int kRounds = 4000;
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {  // the other process: relinks between the two targets
+    int rc = 0;
+    try {
+      for (int i = 0; i < kRounds; ++i) replace_symlink(d + (i % 2 ? "/a.txt" : "/b.txt"), at);
+    } catch (...) {
+      rc = 1;
+    }
+    ::_exit(rc);
+  }
+  int missing = 0, failed = 0, status = 0;
+  for (int i = 0; ::waitpid(child, &status, WNOHANG) == 0; ++i) {
+    std::error_code ec;
+    if (!fs::exists(at, ec)) ++missing;  // follows the link: both targets exist
+    if (i % 4 == 0) {
+      try {
+        replace_symlink(d + (i % 8 ? "/a.txt" : "/b.txt"), at);
+      } catch (const std::exception&) {
+        ++failed;
+      }
+    }
+  }
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "the other process's replace_symlink threw";
+  EXPECT_EQ(missing, 0) << "a reader found no file at the link";
+  EXPECT_EQ(failed, 0) << "this process's replace_symlink threw";
+  EXPECT_TRUE(fs::is_symlink(at));
+}
+
+}  // namespace
+}  // namespace m2c::io
