@@ -4,6 +4,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -14,6 +15,7 @@
 #include <mutex>
 
 #include "m2c/base/error.h"
+#include "m2c/base/log.h"
 
 namespace m2c::io {
 
@@ -110,6 +112,29 @@ void replace_symlink(const std::string& target, const std::string& at) {
     throw Error(str_cat("cannot rename '", tmp, "' to '", at, "': ", std::strerror(e)),
                 "is '" + at + "' a directory?");
   }
+}
+
+FileLock::FileLock(const std::string& path, const std::string& what) {
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) throw Error(str_cat("cannot open the lock file '", path, "': ", std::strerror(errno)));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    char buf[32] = {};
+    const ssize_t n = ::pread(fd_, buf, sizeof buf - 1, 0);
+    ::close(fd_);
+    fd_ = -1;
+    if (e != EWOULDBLOCK) throw Error(str_cat("cannot lock '", path, "': ", std::strerror(e)));
+    const std::string pid = n > 0 ? std::string(buf, static_cast<size_t>(n)) : std::string("?");
+    throw Error(str_cat(what, " is in use by process ", pid.substr(0, pid.find_first_of("\n ")), " (lock '", path, "')"),
+                "wait until that process ends, or use another folder");
+  }
+  const std::string pid = str_cat(::getpid(), "\n");
+  if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, pid.data(), pid.size(), 0) != static_cast<ssize_t>(pid.size()))
+    log_warn("cannot write the pid into the lock file '", path, "'");
+}
+
+FileLock::~FileLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the lock
 }
 
 StaleTemps remove_stale_temps(const std::string& dir) {

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <optional>
 #include <filesystem>
 #include <sstream>
 
@@ -286,6 +287,9 @@ TrainRunResult train_run_on(const RunConfig& c, const std::string& run_dir, bool
   if (c.train.threads > 0) set_num_threads(c.train.threads);
   const bool root = comm.is_root();
   if (root) io::make_dirs(run_dir);
+  // One trainer per run folder: a second process (or thread) training into it stops here.
+  std::optional<io::FileLock> lock;
+  if (root) lock.emplace(run_dir + "/.train.lock", "run folder '" + run_dir + "'");
   const io::Json resolved = run_config_to_json(c);
   if (!resume && root) write_run_dir_config(c, run_dir);
   std::unique_ptr<Task> task = make_task(c, resume, opts);

@@ -84,5 +84,49 @@ TEST(ReplaceSymlink, TwoProcessesRelinkingNeverLeaveItMissing) {
   EXPECT_TRUE(fs::is_symlink(at));
 }
 
+TEST(FileLock, OneHolderAtATimeReleasedAtItsEndOrItsProcesssEnd) {
+  const std::string d = m2c::testing::scratch_dir("file_lock");
+  fs::remove_all(d);
+  make_dirs(d);
+  const std::string path = d + "/.lock";
+  {
+    const FileLock a(path, "the folder");
+    try {
+      const FileLock b(path, "the folder");
+      ADD_FAILURE() << "a second lock was taken";
+    } catch (const m2c::Error& e) {
+      EXPECT_NE(std::string(e.what()).find("the folder is in use by process " + std::to_string(::getpid())),
+                std::string::npos)
+          << e.what();
+    }
+  }
+  { const FileLock again(path, "the folder"); }  // released by the first one's end
+  // Held by another process that then dies without unlocking: free again.
+  int ready[2];
+  ASSERT_EQ(::pipe(ready), 0);
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      new FileLock(path, "the folder");  // never destroyed: the process's end releases it
+    } catch (...) {
+      ::_exit(1);
+    }
+    const char c = 1;
+    if (::write(ready[1], &c, 1) != 1) ::_exit(2);
+    ::usleep(300000);
+    ::_exit(0);
+  }
+  char c = 0;
+  ASSERT_EQ(::read(ready[0], &c, 1), 1);
+  EXPECT_THROW(FileLock(path, "the folder"), m2c::Error);
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_NO_THROW(FileLock(path, "the folder"));
+  ::close(ready[0]);
+  ::close(ready[1]);
+}
+
 }  // namespace
 }  // namespace m2c::io

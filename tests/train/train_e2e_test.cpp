@@ -4,6 +4,9 @@
 // preset, absurd sizes).
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -166,6 +169,28 @@ TEST(TrainE2E, BadInputIsAClearError) {
   j["model"]["n_embd"] = 65536;
   j["model"]["n_head"] = 1;
   expect_error(j, "estimated");
+}
+
+// One trainer per run folder: a second one (another process, or another lock in this one)
+// stops with a clear error before it writes anything; once the first is gone the folder trains.
+TEST(TrainE2E, ARunFolderInTrainingIsNotTrainedTwice) {
+  const std::string dir = testing::scratch_dir("run_locked");
+  std::filesystem::remove_all(dir);
+  io::make_dirs(dir);
+  const RunConfig c = run_config_from_json(micro_config("pose_vqvae", {}));
+  {
+    const io::FileLock held(dir + "/.train.lock", "run folder '" + dir + "'");
+    try {
+      train_run(c, dir, false);
+      ADD_FAILURE() << "trained into a locked run folder";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("in use by process " + std::to_string(::getpid())), std::string::npos)
+          << e.what();
+    }
+    EXPECT_FALSE(io::file_exists(dir + "/config.json")) << "the second trainer wrote into the folder";
+  }
+  train_run(c, dir, false);  // the lock released: it trains
+  EXPECT_TRUE(io::file_exists(dir + "/checkpoint.safetensors"));
 }
 
 TEST(TrainE2E, ResourceEstimateMatchesParameterCounts) {

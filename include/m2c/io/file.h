@@ -25,6 +25,21 @@ void make_dirs(const std::string& path);
 // at once both succeed. A no-op when `at` already is that link.
 void replace_symlink(const std::string& target, const std::string& at);
 
+// An exclusive advisory lock (flock) on `path` (created if missing, never removed), held until
+// destruction or the process's end, a crash included; the holder's pid is written into the file.
+// Taken while another process (or another FileLock of this one) holds it: throws m2c::Error
+// "<what> is in use by process <pid>" with a HINT.
+class FileLock {
+ public:
+  FileLock(const std::string& path, const std::string& what);
+  ~FileLock();
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 // Removes the atomic_write temp files "<name>.tmp.<pid>" directly in `dir` whose writer is gone:
 // no process has that pid (kill(pid, 0) fails with ESRCH), or it is this process (a pid reused
 // from an earlier one; this process has no write in progress when it calls this). Temp files
