@@ -18,14 +18,19 @@ namespace fs = std::filesystem;
 namespace m2c::io {
 namespace {
 
-TEST(ReplaceSymlink, LinksToTheAbsoluteTargetAndKeepsAnExistingLink) {
-  const std::string d = m2c::testing::scratch_dir("replace_symlink");
+// A fresh scratch folder `tag` with the files a.txt ("a") and b.txt ("b") and link.npy -> a.txt.
+std::string linked_folder(const std::string& tag) {
+  const std::string d = m2c::testing::scratch_dir(tag);
   fs::remove_all(d);
   make_dirs(d);
   atomic_write_text(d + "/a.txt", "a");
   atomic_write_text(d + "/b.txt", "b");
-  const std::string at = d + "/link.npy";
-  replace_symlink(d + "/a.txt", at);
+  replace_symlink(d + "/a.txt", d + "/link.npy");
+  return d;
+}
+
+TEST(ReplaceSymlink, LinksToTheAbsoluteTargetAndKeepsAnExistingLink) {
+  const std::string d = linked_folder("replace_symlink"), at = d + "/link.npy";
   ASSERT_TRUE(fs::is_symlink(at));
   EXPECT_EQ(fs::read_symlink(at), fs::absolute(d + "/a.txt"));
   EXPECT_EQ(read_text_file(at), "a");
@@ -46,13 +51,7 @@ TEST(ReplaceSymlink, LinksToTheAbsoluteTargetAndKeepsAnExistingLink) {
 }
 
 TEST(ReplaceSymlink, TwoProcessesRelinkingNeverLeaveItMissing) {
-  const std::string d = m2c::testing::scratch_dir("replace_symlink_race");
-  fs::remove_all(d);
-  make_dirs(d);
-  atomic_write_text(d + "/a.txt", "a");
-  atomic_write_text(d + "/b.txt", "b");
-  const std::string at = d + "/link.npy";
-  replace_symlink(d + "/a.txt", at);
+  const std::string d = linked_folder("replace_symlink_race"), at = d + "/link.npy";
   constexpr int kRounds = 4000;
   const pid_t child = ::fork();
   ASSERT_GE(child, 0);
