@@ -449,7 +449,7 @@ DemoResult run_demo(const std::string& out_arg, const DemoConfig& cfg) {
   StageClock clock;
   clock.plan = {{"synthesize + prepare", 5},
                 {"pose VQ-VAE stage 1", 160},
-                {"pose VQ-VAE stage 2, M2C and SM-GPT", 535},
+                {"pose VQ-VAE stage 2, M2C and SM-GPT", 606},
                 {"generate test songs", 10},
                 {"evaluate", 2},
                 {"report", 2}};  // seconds of the default demo, 2026-12-25
