@@ -336,8 +336,7 @@ std::vector<MoveRootError> root_error_by_move(const std::vector<Choreography>& d
                                               const std::vector<std::vector<double>>& dec_root) {
   M2C_CHECK(gt_root.size() == dances.size() && dec_root.size() == dances.size(), "root_error_by_move: ",
             dances.size(), " choreographies, ", gt_root.size(), " GT and ", dec_root.size(), " decoded root paths");
-  std::map<std::string, MoveRootError> by;
-  double total_h = 0;
+  std::map<std::string, MoveRootError> by;  // sums over the segments until the end
   for (size_t i = 0; i < dances.size(); ++i) {
     const Choreography& c = dances[i];
     const std::vector<double>&g = gt_root[i], &d = dec_root[i];
@@ -365,9 +364,10 @@ std::vector<MoveRootError> root_error_by_move(const std::vector<Choreography>& d
       m.gt_travel_h += std::hypot(gd[0], gd[2]);
       m.error_h += std::hypot(e[0], e[2]);
       m.error_v += e[1];
-      total_h += std::hypot(e[0], e[2]);
     }
   }
+  double total_h = 0;
+  for (const auto& [name, m] : by) total_h += m.error_h;
   std::vector<MoveRootError> out;
   for (auto& [name, m] : by) {
     m.share_h = total_h > 0 ? m.error_h / total_h : 0.0;

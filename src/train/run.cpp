@@ -5,8 +5,8 @@
 
 #include <cmath>
 #include <cstdio>
-#include <optional>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 
 #include "m2c/base/log.h"
