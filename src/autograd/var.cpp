@@ -85,6 +85,13 @@ const Tensor& grad_ref(const Var& v) {
   return p->grad;
 }
 
+GradSlot grad_slot(const Var& v) {
+  VarImpl* p = v.impl();
+  if (p->grad.defined()) return {p->grad.data(), false};
+  p->grad = Tensor::empty(p->value_shape());
+  return {p->grad.data(), true};
+}
+
 void accumulate_grad(const Var& v, const Tensor& g) {
   VarImpl* p = v.impl();
   M2C_CHECK(g.shape() == p->value_shape(), "accumulate_grad: gradient shape ", g.shape().str(),

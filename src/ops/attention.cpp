@@ -37,7 +37,7 @@ inline float drop_scale(const AttnGeom& g) { return g.p < 1.f ? 1.f / (1.f - g.p
 void dropped_weights(const float* P, const AttnGeom& g, int64_t bh, float* Pd) {
   const float sc = drop_scale(g);
   const uint64_t base = g.counter0 + static_cast<uint64_t>(bh * g.Tq * g.Tk);
-  apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, false);
+  apply_counter_dropout(P, g.Tq * g.Tk, g.p, sc, g.key, base, Pd, DropStore::kSet);
 }
 
 // row (n) = softmax(row + mrow) (mrow may be null); a row whose entries are all -inf gets zeros.
@@ -212,7 +212,7 @@ void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, ten
     gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v.at(ko), g.C, 0.f, dS, g.Tk, g.prec);
     if (g.p > 0.f) {
       apply_counter_dropout(dS, TT, g.p, sc, g.key, g.counter0 + static_cast<uint64_t>(bh * TT), dS,
-                            false);
+                            DropStore::kSet);
     }
     for (int64_t i = 0; i < g.Tq; ++i) detail::softmax_row_backward(dS + i * g.Tk, Pb + i * g.Tk, g.Tk, g.prec);
     if (dq)

@@ -177,6 +177,15 @@ Var binary(const Var& a, const Var& b, const char* name) {
           if (!in[s].requires_grad()) continue;
           const BcastMap& m = s == 0 ? *ma : *mb;
           if (OP == BinOp::kAdd || (OP == BinOp::kSub && s == 0)) {
+            if (m.stride == 1 && m.rows == 1) {  // same shape: the gradient itself
+              const autograd::GradSlot gs = autograd::grad_slot(in[s]);
+              if (gs.fresh) {
+                float* d = gs.data;
+                M2C_PARALLEL_FOR_IF(m.inner >= kParallelElems)
+                for (int64_t i = 0; i < m.inner; ++i) d[i] = 0.f + gp[i];  // as into zeros
+                continue;
+              }
+            }
             sum_to_input(gp, m, gptr(in[s]));
             continue;
           }

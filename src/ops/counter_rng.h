@@ -48,24 +48,33 @@ inline __mmask16 keep_mask_x16(uint64_t key, uint64_t i0, float p) {
 
 namespace m2c::ops::detail {
 
+// How apply_counter_dropout stores v = x * keep * scale: y = v, y = 0 + v (a gradient's first
+// write: exactly what adding to zeros gives, -0 included) or y += v.
+enum class DropStore { kSet, kSetFromZero, kAdd };
+
 // y (n) (= or +=) x (n) * keep(base + i) * scale, keep(j) = counter_uniform(key, j) >= p.
 inline void apply_counter_dropout(const float* x, int64_t n, float p, float scale, uint64_t key,
-                                  uint64_t base, float* y, bool add) {
+                                  uint64_t base, float* y, DropStore store) {
   int64_t i = 0;
 #if M2C_VECTOR_COUNTER_RNG
   const __m512 vs = _mm512_set1_ps(scale);
   for (; i + 16 <= n; i += 16) {
     const __mmask16 keep = keep_mask_x16(key, base + static_cast<uint64_t>(i), p);
     const __m512 v = _mm512_maskz_mul_ps(keep, _mm512_loadu_ps(x + i), vs);
-    _mm512_storeu_ps(y + i, add ? _mm512_add_ps(_mm512_loadu_ps(y + i), v) : v);
+    switch (store) {
+      case DropStore::kSet: _mm512_storeu_ps(y + i, v); break;
+      case DropStore::kSetFromZero: _mm512_storeu_ps(y + i, _mm512_add_ps(_mm512_setzero_ps(), v)); break;
+      case DropStore::kAdd: _mm512_storeu_ps(y + i, _mm512_add_ps(_mm512_loadu_ps(y + i), v)); break;
+    }
   }
 #endif
   for (; i < n; ++i) {
     const float v = counter_uniform(key, base + static_cast<uint64_t>(i)) >= p ? x[i] * scale : 0.f;
-    if (add)
-      y[i] += v;
-    else
-      y[i] = v;
+    switch (store) {
+      case DropStore::kSet: y[i] = v; break;
+      case DropStore::kSetFromZero: y[i] = 0.f + v; break;
+      case DropStore::kAdd: y[i] += v; break;
+    }
   }
 }
 

@@ -14,14 +14,14 @@ using namespace detail;
 // y (n) = x (n) * keep(i) / (1 - p); the backward is the same map applied to the gradient.
 // Blocks of kBlock elements (a multiple of the vector width) run in parallel.
 static void dropout_apply(const float* x, int64_t n, float p, uint64_t key, uint64_t counter0, float* y,
-                          bool add) {
+                          DropStore store) {
   const float scale = p < 1.f ? 1.f / (1.f - p) : 0.f;
   constexpr int64_t kBlock = 4096;
   const int64_t nb = (n + kBlock - 1) / kBlock;
   M2C_PARALLEL_FOR_IF(n >= kParallelElems)
   for (int64_t b = 0; b < nb; ++b) {
     const int64_t i0 = b * kBlock, len = std::min(kBlock, n - i0);
-    apply_counter_dropout(x + i0, len, p, scale, key, counter0 + static_cast<uint64_t>(i0), y + i0, add);
+    apply_counter_dropout(x + i0, len, p, scale, key, counter0 + static_cast<uint64_t>(i0), y + i0, store);
   }
 }
 
@@ -31,10 +31,12 @@ Var dropout(const Var& a, float p, uint64_t key, bool training, uint64_t counter
   if (!training || p == 0.f) return a;
   const int64_t n = a.numel();
   Tensor y = Tensor::empty(a.shape());
-  dropout_apply(a.data().data(), n, p, key, counter0, y.data(), false);
+  dropout_apply(a.data().data(), n, p, key, counter0, y.data(), DropStore::kSet);
   return autograd::make_result(y, "dropout", {a},
                                [n, p, key, counter0](const Tensor& g, std::span<const Var> in) {
-                                 dropout_apply(g.data(), n, p, key, counter0, gptr(in[0]), true);
+                                 const autograd::GradSlot gx = autograd::grad_slot(in[0]);
+                                 dropout_apply(g.data(), n, p, key, counter0, gx.data,
+                                               gx.fresh ? DropStore::kSetFromZero : DropStore::kAdd);
                                });
 }
 

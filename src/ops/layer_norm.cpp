@@ -63,14 +63,26 @@ void layer_norm_backward(const float* g, const float* x, const float* w, const f
     const int64_t nblk = (C + kCols - 1) / kCols;
     M2C_PARALLEL_FOR_IF(R * C >= kParallelElems)
     for (int64_t blk = 0; blk < nblk; ++blk) {
-      const int64_t j0 = blk * kCols, j1 = std::min(C, j0 + kCols);
+      // Each column's sums in rows order, starting from gw / gb: in registers (the accumulators
+      // cannot alias g or x).
+      const int64_t j0 = blk * kCols, w = std::min(C - j0, kCols);
+      float aw[kCols], ab[kCols];
+      for (int64_t j = 0; j < w; ++j) {
+        aw[j] = gw ? gw[j0 + j] : 0.f;
+        ab[j] = gb ? gb[j0 + j] : 0.f;
+      }
       for (int64_t r = 0; r < R; ++r) {
-        const float* gr = g + r * C;
-        const float* xr = x + r * C;
-        for (int64_t j = j0; j < j1; ++j) {
-          if (gw) gw[j] += gr[j] * (xr[j] - mean[r]) * rstd[r];
-          if (gb) gb[j] += gr[j];
-        }
+        const float* gr = g + r * C + j0;
+        const float* xr = x + r * C + j0;
+        const float m = mean[r], rs = rstd[r];
+        if (gw)
+          for (int64_t j = 0; j < w; ++j) aw[j] += gr[j] * (xr[j] - m) * rs;
+        if (gb)
+          for (int64_t j = 0; j < w; ++j) ab[j] += gr[j];
+      }
+      for (int64_t j = 0; j < w; ++j) {
+        if (gw) gw[j0 + j] = aw[j];
+        if (gb) gb[j0 + j] = ab[j];
       }
     }
   }

@@ -21,29 +21,38 @@ constexpr double kSmallGemmFlops = 4.0e6;
 // out (R, out_f) = x (R, in_f) @ W^T [+ b] (linear's and gelu_linear's forward).
 void linear_forward(tensor::GemmIn x, const WeightOperand& w, const float* b, int64_t R, int64_t in_f,
                     int64_t out_f, float* out, tensor::Precision prec) {
-  if (b) {
-    M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
-    for (int64_t r = 0; r < R; ++r)
-      for (int64_t j = 0; j < out_f; ++j) out[r * out_f + j] = b[j];
-  }
-  gemm(false, true, R, out_f, in_f, 1.f, x, in_f, w.in(), in_f, b ? 1.f : 0.f, out, out_f, prec);
+  if (b)
+    tensor::gemm_bias(false, true, R, out_f, in_f, 1.f, x, in_f, w.in(), in_f, b, out, out_f, prec);
+  else
+    gemm(false, true, R, out_f, in_f, 1.f, x, in_f, w.in(), in_f, 0.f, out, out_f, prec);
 }
 
-// The backward of out (R, out_f) = x W^T + b for its gradient g: gx (R, in_f) += g W,
-// gw (out_f, in_f) += g^T x, gb (out_f) += column sums of g, each only where non-null.
+// The backward of out (R, out_f) = x W^T + b for its gradient g: gx (R, in_f) += g W (= when
+// gx.fresh), gw (out_f, in_f) += g^T x, gb (out_f) += column sums of g, each only where non-null.
 void linear_backward(const float* g, tensor::GemmIn x, const WeightOperand& w, int64_t R,
-                     int64_t in_f, int64_t out_f, float* gx, float* gw, float* gb,
+                     int64_t in_f, int64_t out_f, autograd::GradSlot gx, float* gw, float* gb,
                      tensor::Precision prec) {
-  if (gx) gemm(false, false, R, in_f, out_f, 1.f, g, out_f, w.in(), in_f, 1.f, gx, in_f, prec);
+  if (gx.data)
+    gemm(false, false, R, in_f, out_f, 1.f, g, out_f, w.in(), in_f, gx.fresh ? 0.f : 1.f, gx.data,
+         in_f, prec);
   if (gw) gemm(true, false, out_f, in_f, R, 1.f, g, out_f, x, in_f, 1.f, gw, in_f, prec);
   if (gb) {
+    // Each column's sum in rows order, starting from gb: in registers (acc cannot alias g).
     constexpr int64_t kCols = 64;
     const int64_t nblk = (out_f + kCols - 1) / kCols;
     M2C_PARALLEL_FOR_IF(R * out_f >= kParallelElems)
     for (int64_t blk = 0; blk < nblk; ++blk) {
-      const int64_t j0 = blk * kCols, j1 = std::min(out_f, j0 + kCols);
-      for (int64_t r = 0; r < R; ++r)
-        for (int64_t j = j0; j < j1; ++j) gb[j] += g[r * out_f + j];
+      const int64_t j0 = blk * kCols, w = std::min(out_f - j0, kCols);
+      float acc[kCols];
+      for (int64_t j = 0; j < w; ++j) acc[j] = gb[j0 + j];
+      if (w == kCols) {
+        for (int64_t r = 0; r < R; ++r)
+          for (int64_t j = 0; j < kCols; ++j) acc[j] += g[r * out_f + j0 + j];
+      } else {
+        for (int64_t r = 0; r < R; ++r)
+          for (int64_t j = 0; j < w; ++j) acc[j] += g[r * out_f + j0 + j];
+      }
+      for (int64_t j = 0; j < w; ++j) gb[j0 + j] = acc[j];
     }
   }
 }
@@ -119,21 +128,23 @@ Var matmul(const Var& a, const Var& b) {
       [oa, ob, nb, M, N, K, shared_b, prec](const Tensor& g, std::span<const Var> in) {
         // dA (M,K) += g (M,N) @ B^T;  dB (K,N) += A^T @ g.
         if (in[0].requires_grad()) {
-          float* ga = gptr(in[0]);
+          const autograd::GradSlot ga = autograd::grad_slot(in[0]);
+          const float beta = ga.fresh ? 0.f : 1.f;
           if (shared_b) {
-            gemm(false, true, nb * M, K, N, 1.f, g.data(), N, ob.in(), N, 1.f, ga, K, prec);
+            gemm(false, true, nb * M, K, N, 1.f, g.data(), N, ob.in(), N, beta, ga.data, K, prec);
           } else {
-            batched_gemm(nb, false, true, M, K, N, g.data(), M * N, ob.in(), K * N, 1.f, ga, M * K,
-                         prec);
+            batched_gemm(nb, false, true, M, K, N, g.data(), M * N, ob.in(), K * N, beta, ga.data,
+                         M * K, prec);
           }
         }
         if (in[1].requires_grad()) {
-          float* gb = gptr(in[1]);
+          const autograd::GradSlot gb = autograd::grad_slot(in[1]);
+          const float beta = gb.fresh ? 0.f : 1.f;
           if (shared_b) {
-            gemm(true, false, K, N, nb * M, 1.f, oa.in(), K, g.data(), N, 1.f, gb, N, prec);
+            gemm(true, false, K, N, nb * M, 1.f, oa.in(), K, g.data(), N, beta, gb.data, N, prec);
           } else {
-            batched_gemm(nb, true, false, K, N, M, oa.in(), M * K, g.data(), M * N, 1.f, gb, K * N,
-                         prec);
+            batched_gemm(nb, true, false, K, N, M, oa.in(), M * K, g.data(), M * N, beta, gb.data,
+                         K * N, prec);
           }
         }
       });
@@ -158,7 +169,7 @@ Var linear(const Var& x, const Var& w, const Var& b) {
       out, "linear", std::move(inputs),
       [ox, tw, wop, R, in_f, out_f, has_b, prec](const Tensor& g, std::span<const Var> in) {
         linear_backward(g.data(), ox.in(), wop, R, in_f, out_f,
-                        in[0].requires_grad() ? gptr(in[0]) : nullptr,
+                        in[0].requires_grad() ? autograd::grad_slot(in[0]) : autograd::GradSlot{},
                         in[1].requires_grad() ? gptr(in[1]) : nullptr,
                         has_b && in[2].requires_grad() ? gptr(in[2]) : nullptr, prec);
       });
@@ -176,24 +187,31 @@ Var gelu_linear(const Var& z, const Var& w, const Var& b) {
   const Tensor tz = z.data(), tw = w.data();
   const WeightOperand wop = weight_operand(tw, prec);
   {
-    // y = gelu(z) lives only for the product; the packer rounds it as a bf16 copy would be.
-    Tensor y = Tensor::empty(tz.shape());
-    gelu_forward(tz.data(), y.data(), n);
-    linear_forward(y.data(), wop, has_b ? b.data().data() : nullptr, R, in_f, out_f, out.data(),
-                   prec);
+    // y = gelu(z) lives only for the product, as bf16 rounded the way the packer would round it.
+    Tensor y = Tensor::empty(Shape{(n + 1) / 2});
+    auto* y16 = reinterpret_cast<uint16_t*>(y.data());
+    gelu_forward_bf16(tz.data(), y16, n);
+    linear_forward(tensor::GemmIn(y16), wop, has_b ? b.data().data() : nullptr, R, in_f, out_f,
+                   out.data(), prec);
   }
   std::vector<Var> inputs{z, w};
   if (has_b) inputs.push_back(b);
   return autograd::make_result(
       out, "gelu_linear", std::move(inputs),
       [tz, tw, wop, R, in_f, out_f, n, has_b, prec](const Tensor& g, std::span<const Var> in) {
-        Tensor y = Tensor::empty(tz.shape());  // gelu(z) again: the same bits
-        gelu_forward(tz.data(), y.data(), n);
-        Tensor dy = in[0].requires_grad() ? Tensor::zeros(tz.shape()) : Tensor();
-        linear_backward(g.data(), y.data(), wop, R, in_f, out_f, dy.defined() ? dy.data() : nullptr,
+        // gelu(z) again (the same bits) and, where z needs its gradient, gelu'(z) in the same
+        // pass (one erf per element instead of two).
+        const bool need_dz = in[0].requires_grad();
+        Tensor y = Tensor::empty(Shape{(n + 1) / 2});
+        auto* y16 = reinterpret_cast<uint16_t*>(y.data());
+        Tensor d = need_dz ? Tensor::empty(tz.shape()) : Tensor();
+        Tensor dy = need_dz ? Tensor::empty(tz.shape()) : Tensor();
+        gelu_forward_bf16(tz.data(), y16, n, need_dz ? d.data() : nullptr);
+        linear_backward(g.data(), tensor::GemmIn(y16), wop, R, in_f, out_f,
+                        need_dz ? autograd::GradSlot{dy.data(), true} : autograd::GradSlot{},
                         in[1].requires_grad() ? gptr(in[1]) : nullptr,
                         has_b && in[2].requires_grad() ? gptr(in[2]) : nullptr, prec);
-        if (dy.defined()) gelu_backward(dy.data(), tz.data(), n, gptr(in[0]));
+        if (need_dz) scale_into(dy.data(), d.data(), n, autograd::grad_slot(in[0]));
       });
 }
 

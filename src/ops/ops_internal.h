@@ -89,9 +89,17 @@ SavedOperand save_operand(const Var& x, tensor::Precision p);
 // This thread's ops::saved_bf16_stats(), to count in.
 ops::SavedBf16Stats& saved_bf16_counts();
 
-// GELU's kernels (unary.cpp), shared with linear_gelu: y (n) = gelu(x); gx (n) += g gelu'(x).
-void gelu_forward(const float* x, float* y, int64_t n);
-void gelu_backward(const float* g, const float* x, int64_t n, float* gx);
+// GELU's kernels (unary.cpp), shared with gelu_linear: y (n) = gelu(x) and, where d is non-null,
+// d (n) = gelu'(x); gx (n) += g gelu'(x). A fresh GradSlot (autograd::grad_slot) is written as
+// 0 + v, the bits adding to zeros gives (-0 becomes +0), so results do not depend on whether a
+// gradient was first touched by an assigning kernel.
+void gelu_forward(const float* x, float* y, int64_t n, float* d = nullptr);
+// The same y rounded to bf16 as the GEMM packer rounds it (tensor::to_bf16_as_packed), each block
+// while in cache: for a y that only feeds bf16 products.
+void gelu_forward_bf16(const float* x, uint16_t* y16, int64_t n, float* d = nullptr);
+void gelu_backward(const float* g, const float* x, int64_t n, autograd::GradSlot gx);
+// dst (n) += g (n) d (n) (dst = 0 + g d when fresh).
+void scale_into(const float* g, const float* d, int64_t n, autograd::GradSlot dst);
 
 // Element i of a GEMM operand's storage as fp32 (bf16 widens exactly).
 inline float widen(float v) { return v; }

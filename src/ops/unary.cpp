@@ -3,8 +3,10 @@
 // derivative, written from the saved input x or output y (whichever is cheaper).
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "m2c/ops/ops.h"
+#include "m2c/tensor/gemm.h"
 #include "ops_internal.h"
 
 // GELU's erf and exp go through libmvec (M2C_MVEC, ops_internal.h) when the build targets
@@ -31,11 +33,18 @@ Tensor map_forward(const Tensor& x, F f) {
   return y;
 }
 
-// gx (n) += g (n) * d(s (n)) where s is the saved x or y.
+// gx (n) += g (n) * d(s (n)) where s is the saved x or y (when gx is fresh, gx = 0 + g d: the
+// same bits as adding to zeros, -0 becoming +0).
 template <class D>
-void map_backward(const float* g, const float* s, int64_t n, float* gx, D d) {
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t i = 0; i < n; ++i) gx[i] += g[i] * d(s[i]);
+void map_backward(const float* g, const float* s, int64_t n, autograd::GradSlot gx, D d) {
+  float* out = gx.data;
+  if (gx.fresh) {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + g[i] * d(s[i]);
+  } else {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] += g[i] * d(s[i]);
+  }
 }
 
 // What a unary op's derivative is a function of, and so what its closure keeps alive.
@@ -52,7 +61,7 @@ Var unary(const Var& a, const char* name, Saves saves, F f, D d) {
   return autograd::make_result(y, name, {a}, [s, d](const Tensor& g, std::span<const Var> in) {
     // With nothing saved d ignores its argument: any n readable floats will do, g's own.
     const float* sp = s.defined() ? s.data() : g.data();
-    map_backward(g.data(), sp, g.numel(), gptr(in[0]), d);
+    map_backward(g.data(), sp, g.numel(), autograd::grad_slot(in[0]), d);
   });
 }
 
@@ -160,35 +169,60 @@ void for_each_lane_group(int64_t n, Body body) {
   }
 }
 
-// y (n) = 0.5 x (1 + erf(x / sqrt 2)).
-void gelu_forward_mvec(const float* x, float* y, int64_t n) {
+// gelu'(v) = cdf(v) + v pdf(v), from e = erf(v / sqrt 2).
+inline __m512 gelu_derivative_vec(__m512 v, __m512 e) {
+  const __m512 cdf = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(_mm512_set1_ps(1.f), e));
+  const __m512 x2 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(-0.5f), v), v);
+  const __m512 pdf = _mm512_mul_ps(_mm512_set1_ps(kInvSqrt2Pi), _ZGVeN16v_expf(x2));
+  return _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
+}
+
+// y (n) = 0.5 x (1 + erf(x / sqrt 2)); d (n) = gelu'(x) too where d is non-null.
+void gelu_forward_mvec(const float* x, float* y, int64_t n, float* d) {
   for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
     const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
     const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
     const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
     _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
+    if (d) _mm512_mask_storeu_ps(d + i, m, gelu_derivative_vec(v, e));
   });
 }
 
-// gx (n) += g (n) (cdf(x) + x pdf(x)).
-void gelu_backward_mvec(const float* g, const float* x, int64_t n, float* gx) {
+// gx (n) += g (n) gelu'(x) (gx = 0 + g gelu'(x) when gx is fresh).
+void gelu_backward_mvec(const float* g, const float* x, int64_t n, autograd::GradSlot gx) {
   for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
     const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
     const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-    const __m512 cdf = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(_mm512_set1_ps(1.f), e));
-    const __m512 x2 = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(-0.5f), v), v);
-    const __m512 pdf = _mm512_mul_ps(_mm512_set1_ps(kInvSqrt2Pi), _ZGVeN16v_expf(x2));
-    const __m512 d = _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
-    const __m512 acc = _mm512_maskz_loadu_ps(m, gx + i);
-    const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
-    _mm512_mask_storeu_ps(gx + i, m, _mm512_add_ps(acc, _mm512_mul_ps(gv, d)));
+    const __m512 p = _mm512_mul_ps(_mm512_maskz_loadu_ps(m, g + i), gelu_derivative_vec(v, e));
+    _mm512_mask_storeu_ps(
+        gx.data + i, m,
+        _mm512_add_ps(gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i), p));
   });
 }
 
 }  // namespace
 
-void detail::gelu_forward(const float* x, float* y, int64_t n) { gelu_forward_mvec(x, y, n); }
-void detail::gelu_backward(const float* g, const float* x, int64_t n, float* gx) {
+void detail::gelu_forward(const float* x, float* y, int64_t n, float* d) {
+  gelu_forward_mvec(x, y, n, d);
+}
+void detail::gelu_forward_bf16(const float* x, uint16_t* y16, int64_t n, float* d) {
+  const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    alignas(64) float y[kGeluBlock];  // one block's fp32 values, rounded while still in L1
+    const int64_t i0 = b * kGeluBlock, len = std::min(kGeluBlock, n - i0);
+    for (int64_t i = 0; i < len; i += 16) {
+      const __mmask16 m = lanes(len - i);
+      const __m512 v = _mm512_maskz_loadu_ps(m, x + i0 + i);
+      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
+      const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
+      _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
+      if (d) _mm512_mask_storeu_ps(d + i0 + i, m, gelu_derivative_vec(v, e));
+    }
+    tensor::to_bf16_as_packed(y, y16 + i0, len);
+  }
+}
+void detail::gelu_backward(const float* g, const float* x, int64_t n, autograd::GradSlot gx) {
   gelu_backward_mvec(g, x, n, gx);
 }
 #else
@@ -203,14 +237,34 @@ float gelu_derivative(float x) {
 
 }  // namespace
 
-void detail::gelu_forward(const float* x, float* y, int64_t n) {
+void detail::gelu_forward(const float* x, float* y, int64_t n, float* d) {
   M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t i = 0; i < n; ++i) y[i] = gelu_value(x[i]);
+  for (int64_t i = 0; i < n; ++i) {
+    y[i] = gelu_value(x[i]);
+    if (d) d[i] = gelu_derivative(x[i]);
+  }
 }
-void detail::gelu_backward(const float* g, const float* x, int64_t n, float* gx) {
+void detail::gelu_forward_bf16(const float* x, uint16_t* y16, int64_t n, float* d) {
+  std::vector<float> y(static_cast<size_t>(n));
+  gelu_forward(x, y.data(), n, d);
+  tensor::to_bf16_as_packed(y.data(), y16, n);
+}
+void detail::gelu_backward(const float* g, const float* x, int64_t n, autograd::GradSlot gx) {
   map_backward(g, x, n, gx, gelu_derivative);
 }
 #endif
+
+// dst (n) += g (n) d (n) (dst = 0 + g d when dst is fresh).
+void detail::scale_into(const float* g, const float* d, int64_t n, autograd::GradSlot dst) {
+  float* out = dst.data;
+  if (dst.fresh) {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + g[i] * d[i];
+  } else {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] += g[i] * d[i];
+  }
+}
 
 Var gelu(const Var& a) {
   M2C_CHECK(a.defined(), "gelu: undefined input");
@@ -218,7 +272,7 @@ Var gelu(const Var& a) {
   Tensor y = Tensor::empty(x.shape());
   gelu_forward(x.data(), y.data(), x.numel());
   return autograd::make_result(y, "gelu", {a}, [x](const Tensor& g, std::span<const Var> in) {
-    gelu_backward(g.data(), x.data(), g.numel(), gptr(in[0]));
+    gelu_backward(g.data(), x.data(), g.numel(), autograd::grad_slot(in[0]));
   });
 }
 Var sqrt(const Var& a) {

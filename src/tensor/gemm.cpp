@@ -279,13 +279,23 @@ void pack_b_im2col(bool tb, const Im2colOperand& im, const Im2colBits& ib, int64
 }
 
 // The end of a micro-kernel: C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc :
-// += alpha acc). Shared by the fp32 and bf16 kernels (inlined into both).
+// += alpha acc), or with a column bias (beta 0) first = bias + alpha acc, the bits of C filled
+// with bias and beta 1. Shared by the fp32 and bf16 kernels (inlined into both).
 __attribute__((always_inline)) inline void store_tile(const __m512 (&acc)[kMr][2], float* C,
                                                       int64_t ldc, int mr, int nr, float alpha,
-                                                      float beta, bool first) {
+                                                      float beta, bool first, const float* bias) {
   const __m512 va = _mm512_set1_ps(alpha), vb = _mm512_set1_ps(beta);
   if (mr == kMr && nr == kNr) {
     const bool ow = first && beta == 0.f, sc = first && beta != 1.f;
+    if (ow && bias) {
+      const __m512 b0 = _mm512_loadu_ps(bias), b1 = _mm512_loadu_ps(bias + 16);
+#pragma GCC unroll 12
+      for (int r = 0; r < kMr; ++r) {
+        _mm512_storeu_ps(C + r * ldc, _mm512_fmadd_ps(va, acc[r][0], b0));
+        _mm512_storeu_ps(C + r * ldc + 16, _mm512_fmadd_ps(va, acc[r][1], b1));
+      }
+      return;
+    }
 #pragma GCC unroll 12
     for (int r = 0; r < kMr; ++r) {
       float* c = C + r * ldc;
@@ -314,7 +324,9 @@ __attribute__((always_inline)) inline void store_tile(const __m512 (&acc)[kMr][2
     for (int h = 0; h < 2; ++h) {
       if (!mk[h]) continue;
       __m512 v;
-      if (first && beta == 0.f) {
+      if (first && beta == 0.f && bias) {
+        v = _mm512_fmadd_ps(va, acc[r][h], _mm512_maskz_loadu_ps(mk[h], bias + 16 * h));
+      } else if (first && beta == 0.f) {
         v = _mm512_mul_ps(va, acc[r][h]);
       } else {
         __m512 old = _mm512_maskz_loadu_ps(mk[h], c + 16 * h);
@@ -326,11 +338,13 @@ __attribute__((always_inline)) inline void store_tile(const __m512 (&acc)[kMr][2
   }
 }
 
-// C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc : += alpha acc), acc = Ap^T Bp over kc.
-// Kept out of line: one call per kc-long loop costs nothing and keeps the tile loops small.
+// C tile (mr <= 12, nr <= 32) (first ? = beta C + alpha acc : += alpha acc), acc = Ap^T Bp over kc;
+// bias: see store_tile. Kept out of line: one call per kc-long loop costs nothing and keeps the
+// tile loops small.
 __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict a,
                                             const float* __restrict b, float* C, int64_t ldc,
-                                            int mr, int nr, float alpha, float beta, bool first) {
+                                            int mr, int nr, float alpha, float beta, bool first,
+                                            const float* bias) {
   __m512 c00 = _mm512_setzero_ps(), c01 = _mm512_setzero_ps(), c10 = _mm512_setzero_ps(),
          c11 = _mm512_setzero_ps(), c20 = _mm512_setzero_ps(), c21 = _mm512_setzero_ps(),
          c30 = _mm512_setzero_ps(), c31 = _mm512_setzero_ps(), c40 = _mm512_setzero_ps(),
@@ -363,7 +377,7 @@ __attribute__((noinline)) void micro_kernel(int64_t kc, const float* __restrict 
   const __m512 acc[kMr][2] = {{c00, c01}, {c10, c11}, {c20, c21}, {c30, c31},
                               {c40, c41}, {c50, c51}, {c60, c61}, {c70, c71},
                               {c80, c81}, {c90, c91}, {ca0, ca1}, {cb0, cb1}};
-  store_tile(acc, C, ldc, mr, nr, alpha, beta, first);
+  store_tile(acc, C, ldc, mr, nr, alpha, beta, first, bias);
 }
 
 // ---- bf16: the same panels, each 32-bit word a pair (k, k+1) of bfloat16 ----
@@ -549,7 +563,7 @@ void with_src(const float* f32, const uint16_t* bf16, int64_t ld, F&& f) {
 // C tile += over kcp pairs: the fp32 micro-kernel's loop with vdpbf16ps, A broadcast by words.
 M2C_BF16_TARGET __attribute__((noinline)) void micro_kernel_bf16(
     int64_t kcp, const float* __restrict a, const float* __restrict b, float* C, int64_t ldc,
-    int mr, int nr, float alpha, float beta, bool first) {
+    int mr, int nr, float alpha, float beta, bool first, const float* bias) {
   __m512 c00 = _mm512_setzero_ps(), c01 = _mm512_setzero_ps(), c10 = _mm512_setzero_ps(),
          c11 = _mm512_setzero_ps(), c20 = _mm512_setzero_ps(), c21 = _mm512_setzero_ps(),
          c30 = _mm512_setzero_ps(), c31 = _mm512_setzero_ps(), c40 = _mm512_setzero_ps(),
@@ -586,7 +600,7 @@ M2C_BF16_TARGET __attribute__((noinline)) void micro_kernel_bf16(
   const __m512 acc[kMr][2] = {{c00, c01}, {c10, c11}, {c20, c21}, {c30, c31},
                               {c40, c41}, {c50, c51}, {c60, c61}, {c70, c71},
                               {c80, c81}, {c90, c91}, {ca0, ca1}, {cb0, cb1}};
-  store_tile(acc, C, ldc, mr, nr, alpha, beta, first);
+  store_tile(acc, C, ldc, mr, nr, alpha, beta, first, bias);
 }
 
 inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
@@ -665,6 +679,7 @@ struct GemmJob {
   int64_t ldb;
   const Im2colOperand* im;  // B is this implicit im2col (B, ldb unused), or null
   const Im2colBits* im_bits;
+  const float* bias;  // (N) added to every row of C with the first chunk (beta 0), or null
   float* C;
   int64_t ldc;
   float* Bp[2];
@@ -824,10 +839,12 @@ void run_tile(const GemmJob& j, const BlockInfo& bi, int64_t b, int64_t task, fl
           const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
           const float* a = Ap + ir * kc;
           float* c_row = j.C + (ic + ir) * j.ldc + bi.jc;
+          const float* bias = j.bias ? j.bias + bi.jc : nullptr;
           for (int64_t jr = js; jr < je; jr += kNr) {
             const int nr = static_cast<int>(std::min<int64_t>(kNr, je - jr));
             (kBf16 ? micro_kernel_bf16 : micro_kernel)(kc, a, Bq + jr * kc, c_row + jr, j.ldc, mr,
-                                                       nr, j.alpha, j.beta, q == 0);
+                                                       nr, j.alpha, j.beta, q == 0,
+                                                       bias ? bias + jr : nullptr);
           }
         }
       }
@@ -867,12 +884,16 @@ void gemm_worker(GemmJob& j, int nt) {
 // C (M, N) = alpha op(A) op(B) + beta C. `par`: the OpenMP threads share the work in one
 // parallel region; otherwise the calling thread does it all (same bits either way).
 // im: B is that implicit im2col operand (B and ldb are ignored). bf16: the bf16 kernel (the
-// caller checked the CPU); otherwise A and B must be fp32.
+// caller checked the CPU); otherwise A and B must be fp32. bias (N; beta 0): C = bias + alpha
+// op(A) op(B), the bits of C filled with bias and beta 1.
 void packed_gemm(bool par, bool bf16, bool ta, bool tb, int64_t M, int64_t N, int64_t K,
                  float alpha, GemmIn A, int64_t lda, GemmIn B, int64_t ldb, float beta, float* C,
-                 int64_t ldc, const Im2colOperand* im = nullptr) {
+                 int64_t ldc, const Im2colOperand* im = nullptr, const float* bias = nullptr) {
   if (K == 0) {
-    scale_c(M, N, beta, C, ldc);
+    if (bias)
+      for (int64_t r = 0; r < M; ++r) std::copy_n(bias, N, C + r * ldc);
+    else
+      scale_c(M, N, beta, C, ldc);
     return;
   }
   const int nt = par ? std::max(1, num_threads()) : 1;
@@ -897,6 +918,7 @@ void packed_gemm(bool par, bool bf16, bool ta, bool tb, int64_t M, int64_t N, in
   thread_local Im2colBits im_bits;  // the caller's, shared by its team
   if (im) im_bits.build(*im, tb ? K : N);
   j.im_bits = &im_bits;
+  j.bias = bias;
   j.C = C;
   j.ldc = ldc;
   j.nk = n_kchunks(j.D, j.dc);
@@ -1183,6 +1205,29 @@ void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, Ge
     }
   }
   gemm(false, trans_b, M, N, Kd, alpha, A, lda, m.data(), L, beta, C, ldc);
+#endif
+}
+
+void gemm_bias(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+               int64_t lda, GemmIn B, int64_t ldb, const float* bias, float* C, int64_t ldc,
+               Precision prec) {
+  M2C_CHECK(bias != nullptr, "gemm_bias: null bias");
+  check_args(ta, tb, M, N, K, lda, ldb, ldc);
+  if (M == 0 || N == 0) return;
+  check_in(A, B, K);
+#if M2C_GEMM_PACKED
+  // Both precisions run the packed kernel, which adds the bias as it stores the first chunk.
+  const bool bf16 = run_bf16(prec);
+  std::vector<float> wa, wb;
+  if (!bf16) {
+    A = fp32_view(A, ta ? K : M, ta ? M : K, lda, wa);
+    B = fp32_view(B, tb ? N : K, tb ? K : N, ldb, wb);
+  }
+  packed_gemm(packed_in_parallel(2.0 * M * N * K), bf16, ta, tb, M, N, K, alpha, A, lda, B, ldb,
+              0.f, C, ldc, nullptr, bias);
+#else
+  for (int64_t r = 0; r < M; ++r) std::copy_n(bias, N, C + r * ldc);
+  gemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, 1.f, C, ldc, prec);
 #endif
 }
 

@@ -3,6 +3,7 @@
 // kernel only) the position independence that lets conv batch samples without changing bits.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <tuple>
@@ -88,6 +89,46 @@ TEST(GemmKernel, ParallelEqualsSerialBitForBit) {
 #endif
       EXPECT_EQ(0, std::memcmp(c1.data(), c2.data(), sizeof(float) * c1.size()))
           << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb;
+    }
+  }
+}
+
+// gemm_bias == C filled with the bias + gemm(beta 1), bit for bit, at both precisions (bf16
+// where the CPU has it), for tile edges, several chunks and blocks, K = 0, every layout, 1 and
+// 2 threads and bf16-stored operands; a bias of -0 included (C = -0 + 0 products stays -0 both
+// ways).
+TEST(GemmKernel, BiasEqualsFilledCAndBetaOne) {
+  Rng rng(15);
+  for (auto [M, N, K] : {std::tuple<int64_t, int64_t, int64_t>{13, 33, 257},
+                         {1, 1, 1},
+                         {7, 40, 1537},
+                         {193, 65, 1030},
+                         {40, 2600, 1100},
+                         {5, 9, 0}}) {
+    for (int t = 0; t < 8; ++t) {
+      const bool ta = t & 1, tb = t & 2, bf = t & 4;
+      const Precision prec = bf ? Precision::bf16 : Precision::fp32;
+      const auto A = rnd(M * K, rng), B = rnd(K * N, rng);
+      auto bias = rnd(N, rng);
+      bias[0] = -0.f;
+      std::vector<uint16_t> A16(A.size());
+      to_bf16(A.data(), A16.data(), static_cast<int64_t>(A.size()));
+      for (int threads : {1, 2}) {
+        for (bool stored : {false, true}) {
+          const GemmIn a = stored ? GemmIn(A16.data()) : GemmIn(A.data());
+          std::vector<float> want(M * N), got(M * N, 7.f);
+          for (int64_t r = 0; r < M; ++r) std::copy_n(bias.data(), N, want.data() + r * N);
+          const int64_t lda = std::max<int64_t>(1, ta ? M : K), ldb = std::max<int64_t>(1, tb ? K : N);
+          const int prev = num_threads();
+          set_num_threads(threads);
+          gemm(ta, tb, M, N, K, 1.f, a, lda, B.data(), ldb, 1.f, want.data(), N, prec);
+          gemm_bias(ta, tb, M, N, K, 1.f, a, lda, B.data(), ldb, bias.data(), got.data(), N, prec);
+          set_num_threads(prev);
+          EXPECT_EQ(0, std::memcmp(want.data(), got.data(), sizeof(float) * want.size()))
+              << M << "x" << N << "x" << K << " ta=" << ta << " tb=" << tb << " bf16=" << bf
+              << " threads=" << threads << " stored=" << stored;
+        }
+      }
     }
   }
 }

@@ -3,8 +3,9 @@
 //
 // Contracts:
 // - A backward closure receives the output gradient and the node's inputs; it ACCUMULATES (+=)
-//   into inputs[i]'s grad through grad_ref() (which zero-fills on first touch) or
-//   accumulate_grad(), and skips inputs whose requires_grad() is false. Closures capture only the
+//   into inputs[i]'s grad through grad_ref() (which zero-fills on first touch), grad_slot() (a
+//   kernel that writes every element assigns on first touch instead) or accumulate_grad(), and
+//   skips inputs whose requires_grad() is false. Closures capture only the
 //   Tensors they need — never a Var (the inputs arrive as an argument), so no shared_ptr cycles.
 // - backward() sorts the graph iteratively (explicit stack; a 100,000-node chain is fine), runs
 //   each node once in reverse topological order, then frees every closure, saved tensor and
@@ -135,6 +136,15 @@ Var make_result(Tensor out, const char* op, std::vector<Var> inputs, BackwardFn 
 
 // The grad of v, allocated and zero-filled on first touch; for kernels that += into it.
 const Tensor& grad_ref(const Var& v);
+// The grad of v for a kernel that writes every element: `fresh` when v had no grad yet (then the
+// memory is uninitialised and the kernel assigns 0 + v, the bits that adding to zeros gives, -0
+// becoming +0; a GEMM with beta 0 does that already, its sums starting from +0), else the kernel
+// accumulates into it as into grad_ref(v). Saves grad_ref's zero-fill and the read of the zeros.
+struct GradSlot {
+  float* data;
+  bool fresh;
+};
+GradSlot grad_slot(const Var& v);
 // v.grad += g; g must have v's shape (throws naming both shapes otherwise).
 void accumulate_grad(const Var& v, const Tensor& g);
 

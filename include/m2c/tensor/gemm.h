@@ -61,6 +61,13 @@ void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alp
           int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
           Precision prec = Precision::fp32);
 
+// C (M, N) = alpha op(A) op(B) + bias, bias (N) added to every row: the same bits as C's rows
+// filled with bias and gemm(..., beta 1, ...), without that pass over C (the packed kernel adds
+// bias as it stores the first inner chunk).
+void gemm_bias(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+               int64_t lda, GemmIn B, int64_t ldb, const float* bias, float* C, int64_t ldc,
+               Precision prec = Precision::fp32);
+
 // The same product on the calling thread only (for use inside parallel loops over heads/batch).
 void gemm_serial(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
                  int64_t lda, GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc,
