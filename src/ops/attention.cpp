@@ -182,11 +182,14 @@ void attention_forward(tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v, con
   }
 }
 
-// dq, dk, dv (+=) from dy (B, Tq, C); any of them may be null. P null: the weights recomputed
-// from q, k and mask.
+// dq, dk, dv (+=, or = where fresh) from dy (B, Tq, C); any of them may be null. P null: the
+// weights recomputed from q, k and mask. Each (batch, head) writes dv, then dq, then dk, in its
+// own rows and columns.
 void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, tensor::GemmIn v,
-                        const float* mask, const float* P, const AttnGeom& g, float* dq, float* dk,
-                        float* dv) {
+                        const float* mask, const float* P, const AttnGeom& g, autograd::GradSlot sq,
+                        autograd::GradSlot sk, autograd::GradSlot sv) {
+  float *dq = sq.data, *dk = sk.data, *dv = sv.data;
+  const float bq = sq.fresh ? 0.f : 1.f, bk = sk.fresh ? 0.f : 1.f, bv = sv.fresh ? 0.f : 1.f;
   const int64_t TT = g.Tq * g.Tk;
   const int nt = std::max(1, num_threads());
   const int64_t per_thread = (P ? 2 : 3) * TT;
@@ -206,7 +209,7 @@ void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, ten
       W = Pd;
     }
     if (dv)
-      gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, 1.f, dv + ko, g.C, g.prec);
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, 1.f, W, g.Tk, dy + qo, g.C, bv, dv + ko, g.C, g.prec);
     if (!dq && !dk) continue;
     // dW (Tq, Tk) = dy_bh @ v_bh^T, then through dropout and softmax.
     gemm_serial(false, true, g.Tq, g.Tk, g.D, 1.f, dy + qo, g.C, v.at(ko), g.C, 0.f, dS, g.Tk, g.prec);
@@ -216,10 +219,10 @@ void attention_backward(const float* dy, tensor::GemmIn q, tensor::GemmIn k, ten
     }
     for (int64_t i = 0; i < g.Tq; ++i) detail::softmax_row_backward(dS + i * g.Tk, Pb + i * g.Tk, g.Tk, g.prec);
     if (dq)
-      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k.at(ko), g.C, 1.f, dq + qo, g.C,
+      gemm_serial(false, false, g.Tq, g.D, g.Tk, g.scale, dS, g.Tk, k.at(ko), g.C, bq, dq + qo, g.C,
                   g.prec);
     if (dk)
-      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q.at(qo), g.C, 1.f, dk + ko, g.C,
+      gemm_serial(true, false, g.Tk, g.D, g.Tq, g.scale, dS, g.Tk, q.at(qo), g.C, bk, dk + ko, g.C,
                   g.prec);
   }
 }
@@ -262,9 +265,10 @@ Var attention(const Var& q, const Var& k, const Var& v, const Tensor& mask, Atte
                     y.data());
   return autograd::make_result(
       y, "attention", {q, k, v}, [sq, sk, sv, P, mask, g](const Tensor& gy, std::span<const Var> in) {
-        float* dq = in[0].requires_grad() ? gptr(in[0]) : nullptr;
-        float* dk = in[1].requires_grad() ? gptr(in[1]) : nullptr;
-        float* dv = in[2].requires_grad() ? gptr(in[2]) : nullptr;
+        // In the order of the writes (v, q, k): where two are one Var, only the first is fresh.
+        const autograd::GradSlot dv = in[2].requires_grad() ? autograd::grad_slot(in[2]) : autograd::GradSlot{};
+        const autograd::GradSlot dq = in[0].requires_grad() ? autograd::grad_slot(in[0]) : autograd::GradSlot{};
+        const autograd::GradSlot dk = in[1].requires_grad() ? autograd::grad_slot(in[1]) : autograd::GradSlot{};
         attention_backward(gy.data(), sq.in(), sk.in(), sv.in(), mask.defined() ? mask.data() : nullptr,
                            P.data(), g, dq, dk, dv);
       });

@@ -80,6 +80,17 @@ TEST(GradSlot, FreshGradientsEqualAccumulatingIntoZeros) {
   expect_fresh_equals_zeros("gelu", [](In x) { return gelu(x[0]); }, {{1000}});
   expect_fresh_equals_zeros("tanh", [](In x) { return tanh(x[0]); }, {{77}});
   expect_fresh_equals_zeros("mul_scalar", [](In x) { return mul_scalar(x[0], -2.f); }, {{77}});
+  AttentionParams ap;
+  ap.n_head = 4;
+  ap.dropout_p = 0.2f;
+  ap.dropout_key = 5;
+  const Tensor mask = block_causal_mask(5, 3);
+  expect_fresh_equals_zeros("attention", [&](In x) { return attention(x[0], x[1], x[2], mask, ap); },
+                            {{3, 15, 16}, {3, 15, 16}, {3, 15, 16}});
+  expect_fresh_equals_zeros("attention_self", [&](In x) { return attention(x[0], x[0], x[0], mask, ap); },
+                            {{2, 15, 16}});
+  expect_fresh_equals_zeros("attention_q_is_v", [&](In x) { return attention(x[0], x[1], x[0], Tensor(), ap); },
+                            {{2, 6, 8}, {2, 6, 8}});
   expect_fresh_equals_zeros("dropout", [](In x) { return dropout(x[0], 0.3f, uint64_t{99}, true); },
                             {{1003}});
 }
