@@ -1,6 +1,7 @@
 // Inverted dropout with a counter-based mask: element i is kept iff counter_uniform(key, i) >= p,
-// so the mask is a pure function of (key, i) — the same for any thread count — and backward
-// regenerates it instead of saving it.
+// so the mask is a pure function of (key, i), the same for any thread count. A recorded dropout
+// keeps the mask as 1 bit per element for its backward (AVX-512 builds; elsewhere the backward
+// regenerates it): the same decisions either way.
 #include "m2c/ops/ops.h"
 #include <algorithm>
 
@@ -25,12 +26,72 @@ static void dropout_apply(const float* x, int64_t n, float p, uint64_t key, uint
   }
 }
 
+#if M2C_VECTOR_COUNTER_RNG && M2C_MVEC
+namespace {
+
+constexpr int64_t kMaskBlock = 4096;  // elements per parallel task (a multiple of 16)
+
+// The forward, keeping its keep mask for the backward: bits[i / 16] bit i % 16 set iff element i
+// is kept. The same decisions and products as dropout_apply (whole 16-lane groups by the vector
+// hash, the tail by counter_uniform), so the backward reads what it would otherwise recompute.
+void dropout_forward_bits(const float* x, int64_t n, float p, uint64_t key, uint64_t counter0, float* y,
+                          uint16_t* bits) {
+  const __m512 vs = _mm512_set1_ps(p < 1.f ? 1.f / (1.f - p) : 0.f);
+  const int64_t nb = (n + kMaskBlock - 1) / kMaskBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t end = std::min(n, (b + 1) * kMaskBlock);
+    for (int64_t i = b * kMaskBlock; i < end; i += 16) {
+      const __mmask16 m = lanes(end - i);
+      __mmask16 keep = 0;
+      if (m == 0xFFFF) {
+        keep = keep_mask_x16(key, counter0 + static_cast<uint64_t>(i), p);
+      } else {
+        for (int64_t l = 0; i + l < end; ++l)
+          if (counter_uniform(key, counter0 + static_cast<uint64_t>(i + l)) >= p) keep |= __mmask16(1u << l);
+      }
+      bits[i / 16] = keep;
+      _mm512_mask_storeu_ps(y + i, m, _mm512_maskz_mul_ps(keep, _mm512_maskz_loadu_ps(m, x + i), vs));
+    }
+  }
+}
+
+// gx (n) += g (n) keep / (1 - p) from the kept mask (gx = 0 + that where fresh).
+void dropout_backward_bits(const float* g, int64_t n, float p, const uint16_t* bits, autograd::GradSlot gx) {
+  const __m512 vs = _mm512_set1_ps(p < 1.f ? 1.f / (1.f - p) : 0.f);
+  const int64_t nb = (n + kMaskBlock - 1) / kMaskBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t end = std::min(n, (b + 1) * kMaskBlock);
+    for (int64_t i = b * kMaskBlock; i < end; i += 16) {
+      const __mmask16 m = lanes(end - i);
+      const __m512 v = _mm512_maskz_mul_ps(__mmask16(bits[i / 16] & m), _mm512_maskz_loadu_ps(m, g + i), vs);
+      const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i);
+      _mm512_mask_storeu_ps(gx.data + i, m, _mm512_add_ps(old, v));
+    }
+  }
+}
+
+}  // namespace
+#endif
+
 Var dropout(const Var& a, float p, uint64_t key, bool training, uint64_t counter0) {
   M2C_CHECK(a.defined(), "dropout: undefined input");
   M2C_CHECK(p >= 0.f && p <= 1.f, "dropout: p must be in [0, 1], got ", p);
   if (!training || p == 0.f) return a;
   const int64_t n = a.numel();
   Tensor y = Tensor::empty(a.shape());
+#if M2C_VECTOR_COUNTER_RNG && M2C_MVEC
+  // Recorded: the forward keeps its mask (1 bit per element) so the backward need not hash again.
+  if (autograd::grad_enabled() && a.requires_grad()) {
+    Tensor bits = Tensor::empty(Shape{((n + 15) / 16 + 1) / 2});  // 16-bit words, two per float
+    dropout_forward_bits(a.data().data(), n, p, key, counter0, y.data(), reinterpret_cast<uint16_t*>(bits.data()));
+    return autograd::make_result(y, "dropout", {a}, [n, p, bits](const Tensor& g, std::span<const Var> in) {
+      dropout_backward_bits(g.data(), n, p, reinterpret_cast<const uint16_t*>(bits.data()),
+                            autograd::grad_slot(in[0]));
+    });
+  }
+#endif
   dropout_apply(a.data().data(), n, p, key, counter0, y.data(), DropStore::kSet);
   return autograd::make_result(y, "dropout", {a},
                                [n, p, key, counter0](const Tensor& g, std::span<const Var> in) {
