@@ -29,47 +29,33 @@ static void dropout_apply(const float* x, int64_t n, float p, uint64_t key, uint
 #if M2C_VECTOR_COUNTER_RNG && M2C_MVEC
 namespace {
 
-constexpr int64_t kMaskBlock = 4096;  // elements per parallel task (a multiple of 16)
-
 // The forward, keeping its keep mask for the backward: bits[i / 16] bit i % 16 set iff element i
 // is kept. The same decisions and products as dropout_apply (whole 16-lane groups by the vector
 // hash, the tail by counter_uniform), so the backward reads what it would otherwise recompute.
 void dropout_forward_bits(const float* x, int64_t n, float p, uint64_t key, uint64_t counter0, float* y,
                           uint16_t* bits) {
   const __m512 vs = _mm512_set1_ps(p < 1.f ? 1.f / (1.f - p) : 0.f);
-  const int64_t nb = (n + kMaskBlock - 1) / kMaskBlock;
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t b = 0; b < nb; ++b) {
-    const int64_t end = std::min(n, (b + 1) * kMaskBlock);
-    for (int64_t i = b * kMaskBlock; i < end; i += 16) {
-      const __mmask16 m = lanes(end - i);
-      __mmask16 keep = 0;
-      if (m == 0xFFFF) {
-        keep = keep_mask_x16(key, counter0 + static_cast<uint64_t>(i), p);
-      } else {
-        for (int64_t l = 0; i + l < end; ++l)
-          if (counter_uniform(key, counter0 + static_cast<uint64_t>(i + l)) >= p) keep |= __mmask16(1u << l);
-      }
-      bits[i / 16] = keep;
-      _mm512_mask_storeu_ps(y + i, m, _mm512_maskz_mul_ps(keep, _mm512_maskz_loadu_ps(m, x + i), vs));
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
+    __mmask16 keep = 0;
+    if (m == 0xFFFF) {
+      keep = keep_mask_x16(key, counter0 + static_cast<uint64_t>(i), p);
+    } else {
+      for (int64_t l = 0; i + l < n; ++l)
+        if (counter_uniform(key, counter0 + static_cast<uint64_t>(i + l)) >= p) keep |= __mmask16(1u << l);
     }
-  }
+    bits[i / 16] = keep;
+    _mm512_mask_storeu_ps(y + i, m, _mm512_maskz_mul_ps(keep, _mm512_maskz_loadu_ps(m, x + i), vs));
+  });
 }
 
 // gx (n) += g (n) keep / (1 - p) from the kept mask (gx = 0 + that where fresh).
 void dropout_backward_bits(const float* g, int64_t n, float p, const uint16_t* bits, autograd::GradSlot gx) {
   const __m512 vs = _mm512_set1_ps(p < 1.f ? 1.f / (1.f - p) : 0.f);
-  const int64_t nb = (n + kMaskBlock - 1) / kMaskBlock;
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t b = 0; b < nb; ++b) {
-    const int64_t end = std::min(n, (b + 1) * kMaskBlock);
-    for (int64_t i = b * kMaskBlock; i < end; i += 16) {
-      const __mmask16 m = lanes(end - i);
-      const __m512 v = _mm512_maskz_mul_ps(__mmask16(bits[i / 16] & m), _mm512_maskz_loadu_ps(m, g + i), vs);
-      const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i);
-      _mm512_mask_storeu_ps(gx.data + i, m, _mm512_add_ps(old, v));
-    }
-  }
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
+    const __m512 v = _mm512_maskz_mul_ps(__mmask16(bits[i / 16] & m), _mm512_maskz_loadu_ps(m, g + i), vs);
+    const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i);
+    _mm512_mask_storeu_ps(gx.data + i, m, _mm512_add_ps(old, v));
+  });
 }
 
 }  // namespace

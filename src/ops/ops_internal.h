@@ -2,6 +2,7 @@
 // thread-local scratch indexing, and the parallel-loop threshold.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <memory>
@@ -45,6 +46,23 @@ inline __mmask16 lanes(int64_t left) {
 // Element-wise loops run in parallel above this many elements (each iteration writes its own
 // output element, so results do not depend on the thread count).
 constexpr int64_t kParallelElems = 1 << 15;
+
+#if M2C_MVEC
+constexpr int64_t kLaneBlock = 4096;  // elements per parallel task of for_each_lane_group
+
+// Calls body(i, mask) for every 16-lane group [i, i + 16) of [0, n) (mask: the lanes < n), in
+// fixed blocks of kLaneBlock elements that run in parallel.
+template <class Body>
+void for_each_lane_group(int64_t n, Body body) {
+  const int64_t nb = (n + kLaneBlock - 1) / kLaneBlock;
+  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+  for (int64_t b = 0; b < nb; ++b) {
+    const int64_t end = std::min(n, (b + 1) * kLaneBlock);
+    for (int64_t i = b * kLaneBlock; i < end; i += 16)
+      body(i, lanes(end - i));
+  }
+}
+#endif
 
 inline int thread_index() {
 #ifdef M2C_HAVE_OPENMP

@@ -154,20 +154,7 @@ Var relu(const Var& a) {
 #if M2C_MVEC
 namespace {
 
-constexpr int64_t kGeluBlock = 4096;  // elements per parallel task (a multiple of 16)
-
-// Calls body(i, mask) for every 16-lane group [i, i + 16) of [0, n) (mask: the lanes < n), in
-// fixed blocks of kGeluBlock elements that run in parallel.
-template <class Body>
-void for_each_lane_group(int64_t n, Body body) {
-  const int64_t nb = (n + kGeluBlock - 1) / kGeluBlock;
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t b = 0; b < nb; ++b) {
-    const int64_t end = std::min(n, (b + 1) * kGeluBlock);
-    for (int64_t i = b * kGeluBlock; i < end; i += 16)
-      body(i, lanes(end - i));
-  }
-}
+constexpr int64_t kGeluBlock = kLaneBlock;
 
 // gelu'(v) = cdf(v) + v pdf(v), from e = erf(v / sqrt 2).
 inline __m512 gelu_derivative_vec(__m512 v, __m512 e) {
