@@ -302,10 +302,11 @@ void conv1d_forward(tensor::GemmIn x, tensor::GemmIn w, const Geom& g, float* y,
   w_times_im2col(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
-// dx (N, Cin, T) += col2im(W^T @ dy[n]); dw (Cout, Cin K) += sum_n dy[n] @ col(x[n])^T.
-void conv1d_backward(const float* dy, tensor::GemmIn x, tensor::GemmIn w, const Geom& g, float* dx,
-                     float* dw, tensor::Precision prec) {
-  if (dx) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
+// dx (N, Cin, T) += col2im(W^T @ dy[n]) (= where fresh); dw (Cout, Cin K) += sum_n dy[n] @
+// col(x[n])^T.
+void conv1d_backward(const float* dy, tensor::GemmIn x, tensor::GemmIn w, const Geom& g,
+                     autograd::GradSlot dx, float* dw, tensor::Precision prec) {
+  if (dx.data) col2im_of_wt_times(dy, g.Cout, g.To, w, g.Cin, g.T, g, !dx.fresh, dx.data, prec);
   if (dw) weight_grad(dy, g.Cout, g.To, x, g.Cin, g.T, g, dw, prec);
 }
 
@@ -315,10 +316,10 @@ void conv_transpose1d_forward(tensor::GemmIn x, tensor::GemmIn w, const Geom& g,
   col2im_of_wt_times(x, g.Cin, g.T, w, g.Cout, g.To, g, false, y, prec);
 }
 
-// dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]); dw += sum_n x[n] @ col(dy[n])^T.
+// dx[n] (Cin, T) += W (Cin, Cout K) @ col(dy[n]) (= where fresh); dw += sum_n x[n] @ col(dy[n])^T.
 void conv_transpose1d_backward(const float* dy, tensor::GemmIn x, tensor::GemmIn w, const Geom& g,
-                               float* dx, float* dw, tensor::Precision prec) {
-  if (dx) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, true, dx, prec);
+                               autograd::GradSlot dx, float* dw, tensor::Precision prec) {
+  if (dx.data) w_times_im2col(dy, g.Cout, g.To, w, g.Cin, g.T, g, !dx.fresh, dx.data, prec);
   if (dw) weight_grad(x, g.Cin, g.T, dy, g.Cout, g.To, g, dw, prec);
 }
 
@@ -338,9 +339,13 @@ Var conv_common(const Var& x, const Var& w, const Var& b, const Geom& g, bool tr
   if (b.defined()) inputs.push_back(b);
   return autograd::make_result(y, name, std::move(inputs),
                                [sx, tw, wop, g, transposed, prec](const Tensor& gy, std::span<const Var> in) {
-                                 float* dx = in[0].requires_grad() ? gptr(in[0]) : nullptr;
+                                 // A fresh dx is written, not zero-filled and accumulated into
+                                 // (GEMM beta 0 or col2im into zeros: the same bits).
+                                 const autograd::GradSlot dx = in[0].requires_grad()
+                                                                   ? autograd::grad_slot(in[0])
+                                                                   : autograd::GradSlot{};
                                  float* dw = in[1].requires_grad() ? gptr(in[1]) : nullptr;
-                                 if (dx || dw) {
+                                 if (dx.data || dw) {
                                    if (transposed)
                                      conv_transpose1d_backward(gy.data(), sx.in(), wop.in(), g,
                                                                dx, dw, prec);

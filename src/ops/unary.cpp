@@ -126,10 +126,29 @@ void relu_forward_bits(const float* x, int64_t n, float* y, uint64_t* bits) {
   }
 }
 
-// gx += g where the bit is set, else g * 0: the same bits as the derivative from y.
-void relu_backward_bits(const float* g, const uint64_t* bits, int64_t n, float* gx) {
-  M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-  for (int64_t i = 0; i < n; ++i) gx[i] += g[i] * ((bits[i >> 6] >> (i & 63)) & 1 ? 1.f : 0.f);
+// gx += g where the bit is set, else g * 0: the same bits as the derivative from y (gx = 0 + that
+// where fresh).
+void relu_backward_bits(const float* g, const uint64_t* bits, int64_t n, autograd::GradSlot gx) {
+  float* out = gx.data;
+#if M2C_MVEC
+  // g * 1 is g: a lane's value is g, or g * 0 where its bit is clear.
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
+    const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
+    const auto keep = static_cast<__mmask16>(bits[i >> 6] >> (i & 63));
+    const __m512 v = _mm512_mask_mov_ps(_mm512_mul_ps(gv, _mm512_setzero_ps()), keep, gv);
+    const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, out + i);
+    _mm512_mask_storeu_ps(out + i, m, _mm512_add_ps(old, v));
+  });
+#else
+  const auto d = [&](int64_t i) { return g[i] * ((bits[i >> 6] >> (i & 63)) & 1 ? 1.f : 0.f); };
+  if (gx.fresh) {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + d(i);
+  } else {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] += d(i);
+  }
+#endif
 }
 
 }  // namespace
@@ -148,7 +167,8 @@ Var relu(const Var& a) {
   relu_forward_bits(a.data().data(), n, y.data(), reinterpret_cast<uint64_t*>(bits.data()));
   ++detail::saved_bf16_counts().relu_masks;
   return autograd::make_result(y, "relu", {a}, [bits, n](const Tensor& g, std::span<const Var> in) {
-    relu_backward_bits(g.data(), reinterpret_cast<const uint64_t*>(bits.data()), n, gptr(in[0]));
+    relu_backward_bits(g.data(), reinterpret_cast<const uint64_t*>(bits.data()), n,
+                       autograd::grad_slot(in[0]));
   });
 }
 #if M2C_MVEC

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <functional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "m2c/autograd/var.h"
@@ -91,6 +92,17 @@ TEST(GradSlot, FreshGradientsEqualAccumulatingIntoZeros) {
                             {{2, 15, 16}});
   expect_fresh_equals_zeros("attention_q_is_v", [&](In x) { return attention(x[0], x[1], x[0], Tensor(), ap); },
                             {{2, 6, 8}, {2, 6, 8}});
+  for (ConvLayout layout : {ConvLayout::kNCT, ConvLayout::kCNT}) {
+    const bool cnt = layout == ConvLayout::kCNT;  // x is (C, N, T) instead of (N, C, T)
+    const std::string l = cnt ? "_cnt" : "_nct";
+    const Conv1dParams same{1, 1, 1, layout}, strided{2, 1, 1, layout}, dilated{1, 2, 2, layout};
+    for (auto [name, p] : {std::pair{"conv1d", same}, {"conv1d_strided", strided}, {"conv1d_dilated", dilated}})
+      expect_fresh_equals_zeros(name + l, [p](In x) { return conv1d(relu(x[0]), x[1], x[2], p); },
+                                {cnt ? Shape{6, 4, 40} : Shape{4, 6, 40}, {8, 6, 3}, {8}});
+    const ConvTranspose1dParams up{2, 1, 1, 1, layout};
+    expect_fresh_equals_zeros("conv_transpose1d" + l, [up](In x) { return conv_transpose1d(x[0], x[1], x[2], up); },
+                              {cnt ? Shape{8, 4, 20} : Shape{4, 8, 20}, {8, 6, 4}, {6}});
+  }
   expect_fresh_equals_zeros("dropout", [](In x) { return dropout(x[0], 0.3f, uint64_t{99}, true); },
                             {{1003}});
 }
