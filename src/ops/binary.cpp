@@ -74,13 +74,9 @@ void make_bcast_maps(const Shape& out, const Shape& a, const Shape& b, BcastMap*
   fill(db, pb < 0 ? 1 : pb, mb);
 }
 
+// (An input of the output's shape goes through sum_to_grad's add_to_grad instead.)
 void sum_to_input(const float* g, const BcastMap& m, float* dst) {
   const int64_t rows = m.rows, inner = m.inner;
-  if (m.stride == 1 && rows == 1) {
-    M2C_PARALLEL_FOR_IF(inner >= kParallelElems)
-    for (int64_t i = 0; i < inner; ++i) dst[i] += g[i];
-    return;
-  }
   for (int64_t r = 0; r < rows; ++r) {
     const float* gr = g + r * inner;
     float* d = dst + m.row_off[r];
@@ -99,6 +95,15 @@ void sum_to_input(const float* g, const BcastMap& m, float* dst) {
 namespace {
 
 using namespace detail;
+
+// v's grad += g reduced to v's shape; an input of the output's shape takes g itself, written
+// where v's grad is fresh (add_to_grad), so it is neither zero-filled nor read.
+void sum_to_grad(const float* g, const BcastMap& m, const Var& v) {
+  if (m.stride == 1 && m.rows == 1)
+    add_to_grad(autograd::grad_slot(v), m.inner, [g](int64_t i) { return g[i]; });
+  else
+    sum_to_input(g, m, gptr(v));
+}
 
 enum class BinOp { kAdd, kSub, kMul, kDiv };
 
@@ -177,16 +182,7 @@ Var binary(const Var& a, const Var& b, const char* name) {
           if (!in[s].requires_grad()) continue;
           const BcastMap& m = s == 0 ? *ma : *mb;
           if (OP == BinOp::kAdd || (OP == BinOp::kSub && s == 0)) {
-            if (m.stride == 1 && m.rows == 1) {  // same shape: the gradient itself
-              const autograd::GradSlot gs = autograd::grad_slot(in[s]);
-              if (gs.fresh) {
-                float* d = gs.data;
-                M2C_PARALLEL_FOR_IF(m.inner >= kParallelElems)
-                for (int64_t i = 0; i < m.inner; ++i) d[i] = 0.f + gp[i];  // as into zeros
-                continue;
-              }
-            }
-            sum_to_input(gp, m, gptr(in[s]));
+            sum_to_grad(gp, m, in[s]);
             continue;
           }
           // Local gradient times g, in the output shape, then reduced to the input.
@@ -218,7 +214,7 @@ Var binary(const Var& a, const Var& b, const char* name) {
               }
             }
           }
-          sum_to_input(t, m, gptr(in[s]));
+          sum_to_grad(t, m, in[s]);
         }
       });
 }

@@ -48,13 +48,11 @@ void dropout_forward_bits(const float* x, int64_t n, float p, uint64_t key, uint
   });
 }
 
-// gx (n) += g (n) keep / (1 - p) from the kept mask (gx = 0 + that where fresh).
+// gx (n) += g (n) keep / (1 - p) from the kept mask (add_to_grad16: = 0 + that where fresh).
 void dropout_backward_bits(const float* g, int64_t n, float p, const uint16_t* bits, autograd::GradSlot gx) {
   const __m512 vs = _mm512_set1_ps(p < 1.f ? 1.f / (1.f - p) : 0.f);
   for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
-    const __m512 v = _mm512_maskz_mul_ps(__mmask16(bits[i / 16] & m), _mm512_maskz_loadu_ps(m, g + i), vs);
-    const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i);
-    _mm512_mask_storeu_ps(gx.data + i, m, _mm512_add_ps(old, v));
+    add_to_grad16(gx, i, m, _mm512_maskz_mul_ps(__mmask16(bits[i / 16] & m), _mm512_maskz_loadu_ps(m, g + i), vs));
   });
 }
 

@@ -45,13 +45,8 @@ void linear_backward(const float* g, tensor::GemmIn x, const WeightOperand& w, i
       const int64_t j0 = blk * kCols, w = std::min(out_f - j0, kCols);
       float acc[kCols];
       for (int64_t j = 0; j < w; ++j) acc[j] = gb[j0 + j];
-      if (w == kCols) {
-        for (int64_t r = 0; r < R; ++r)
-          for (int64_t j = 0; j < kCols; ++j) acc[j] += g[r * out_f + j0 + j];
-      } else {
-        for (int64_t r = 0; r < R; ++r)
-          for (int64_t j = 0; j < w; ++j) acc[j] += g[r * out_f + j0 + j];
-      }
+      for (int64_t r = 0; r < R; ++r)
+        for (int64_t j = 0; j < w; ++j) acc[j] += g[r * out_f + j0 + j];
       for (int64_t j = 0; j < w; ++j) gb[j0 + j] = acc[j];
     }
   }
@@ -188,8 +183,8 @@ Var gelu_linear(const Var& z, const Var& w, const Var& b) {
   const WeightOperand wop = weight_operand(tw, prec);
   {
     // y = gelu(z) lives only for the product, as bf16 rounded the way the packer would round it.
-    Tensor y = Tensor::empty(Shape{(n + 1) / 2});
-    auto* y16 = reinterpret_cast<uint16_t*>(y.data());
+    const Tensor y = bf16_storage(n);
+    uint16_t* y16 = bf16_values(y);
     gelu_forward_bf16(tz.data(), y16, n);
     linear_forward(tensor::GemmIn(y16), wop, has_b ? b.data().data() : nullptr, R, in_f, out_f,
                    out.data(), prec);
@@ -202,8 +197,8 @@ Var gelu_linear(const Var& z, const Var& w, const Var& b) {
         // gelu(z) again (the same bits) and, where z needs its gradient, gelu'(z) in the same
         // pass (one erf per element instead of two).
         const bool need_dz = in[0].requires_grad();
-        Tensor y = Tensor::empty(Shape{(n + 1) / 2});
-        auto* y16 = reinterpret_cast<uint16_t*>(y.data());
+        const Tensor y = bf16_storage(n);
+        uint16_t* y16 = bf16_values(y);
         Tensor d = need_dz ? Tensor::empty(tz.shape()) : Tensor();
         Tensor dy = need_dz ? Tensor::empty(tz.shape()) : Tensor();
         gelu_forward_bf16(tz.data(), y16, n, need_dz ? d.data() : nullptr);

@@ -47,6 +47,20 @@ inline __mmask16 lanes(int64_t left) {
 // output element, so results do not depend on the thread count).
 constexpr int64_t kParallelElems = 1 << 15;
 
+// gx (n) += v(i), or gx = 0 + v(i) where gx is fresh (autograd::grad_slot): the bits that adding
+// to zeros gives, -0 becoming +0, so results do not depend on which kernel touched gx first.
+template <class V>
+void add_to_grad(autograd::GradSlot gx, int64_t n, V v) {
+  float* out = gx.data;
+  if (gx.fresh) {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + v(i);
+  } else {
+    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
+    for (int64_t i = 0; i < n; ++i) out[i] += v(i);
+  }
+}
+
 #if M2C_MVEC
 constexpr int64_t kLaneBlock = 4096;  // elements per parallel task of for_each_lane_group
 
@@ -62,6 +76,12 @@ void for_each_lane_group(int64_t n, Body body) {
       body(i, lanes(end - i));
   }
 }
+
+// add_to_grad for the lanes m of [i, i + 16): gx += v, or gx = 0 + v where fresh.
+inline void add_to_grad16(autograd::GradSlot gx, int64_t i, __mmask16 m, __m512 v) {
+  const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i);
+  _mm512_mask_storeu_ps(gx.data + i, m, _mm512_add_ps(old, v));
+}
 #endif
 
 inline int thread_index() {
@@ -75,6 +95,9 @@ inline int thread_index() {
 // x's n values as a bf16 copy (tensor::to_bf16_as_packed, two values per float of storage), in
 // a pooled tensor; and such a copy as a GEMM operand.
 std::shared_ptr<const Tensor> bf16_copy(const float* x, int64_t n);
+// Uninitialised pooled storage for n bf16 values (two per float), and its values.
+inline Tensor bf16_storage(int64_t n) { return Tensor::empty(Shape{(n + 1) / 2}); }
+inline uint16_t* bf16_values(const Tensor& t) { return reinterpret_cast<uint16_t*>(t.data()); }
 inline tensor::GemmIn bf16_operand(const Tensor& packed) {
   return tensor::GemmIn(reinterpret_cast<const uint16_t*>(packed.data()));
 }
@@ -108,9 +131,7 @@ SavedOperand save_operand(const Var& x, tensor::Precision p);
 ops::SavedBf16Stats& saved_bf16_counts();
 
 // GELU's kernels (unary.cpp), shared with gelu_linear: y (n) = gelu(x) and, where d is non-null,
-// d (n) = gelu'(x); gx (n) += g gelu'(x). A fresh GradSlot (autograd::grad_slot) is written as
-// 0 + v, the bits adding to zeros gives (-0 becomes +0), so results do not depend on whether a
-// gradient was first touched by an assigning kernel.
+// d (n) = gelu'(x); gx (n) += g gelu'(x) (as add_to_grad where fresh).
 void gelu_forward(const float* x, float* y, int64_t n, float* d = nullptr);
 // The same y rounded to bf16 as the GEMM packer rounds it (tensor::to_bf16_as_packed), each block
 // while in cache: for a y that only feeds bf16 products.

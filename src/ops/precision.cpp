@@ -86,8 +86,8 @@ namespace detail {
 // Uninitialised from the tensor pool: the next step reuses the blocks this one frees (a fresh
 // zero-filled buffer per weight and step cost a memset and page faults).
 std::shared_ptr<const Tensor> bf16_copy(const float* x, int64_t n) {
-  auto c = std::make_shared<Tensor>(Tensor::empty(Shape{(n + 1) / 2}));
-  tensor::to_bf16_as_packed(x, reinterpret_cast<uint16_t*>(c->data()), n);
+  auto c = std::make_shared<Tensor>(bf16_storage(n));
+  tensor::to_bf16_as_packed(x, bf16_values(*c), n);
   return c;
 }
 

@@ -33,18 +33,10 @@ Tensor map_forward(const Tensor& x, F f) {
   return y;
 }
 
-// gx (n) += g (n) * d(s (n)) where s is the saved x or y (when gx is fresh, gx = 0 + g d: the
-// same bits as adding to zeros, -0 becoming +0).
+// gx (n) += g (n) * d(s (n)) where s is the saved x or y (add_to_grad: = 0 + that where fresh).
 template <class D>
 void map_backward(const float* g, const float* s, int64_t n, autograd::GradSlot gx, D d) {
-  float* out = gx.data;
-  if (gx.fresh) {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + g[i] * d(s[i]);
-  } else {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] += g[i] * d(s[i]);
-  }
+  add_to_grad(gx, n, [&](int64_t i) { return g[i] * d(s[i]); });
 }
 
 // What a unary op's derivative is a function of, and so what its closure keeps alive.
@@ -129,25 +121,15 @@ void relu_forward_bits(const float* x, int64_t n, float* y, uint64_t* bits) {
 // gx += g where the bit is set, else g * 0: the same bits as the derivative from y (gx = 0 + that
 // where fresh).
 void relu_backward_bits(const float* g, const uint64_t* bits, int64_t n, autograd::GradSlot gx) {
-  float* out = gx.data;
 #if M2C_MVEC
   // g * 1 is g: a lane's value is g, or g * 0 where its bit is clear.
   for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
     const __m512 gv = _mm512_maskz_loadu_ps(m, g + i);
     const auto keep = static_cast<__mmask16>(bits[i >> 6] >> (i & 63));
-    const __m512 v = _mm512_mask_mov_ps(_mm512_mul_ps(gv, _mm512_setzero_ps()), keep, gv);
-    const __m512 old = gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, out + i);
-    _mm512_mask_storeu_ps(out + i, m, _mm512_add_ps(old, v));
+    add_to_grad16(gx, i, m, _mm512_mask_mov_ps(_mm512_mul_ps(gv, _mm512_setzero_ps()), keep, gv));
   });
 #else
-  const auto d = [&](int64_t i) { return g[i] * ((bits[i >> 6] >> (i & 63)) & 1 ? 1.f : 0.f); };
-  if (gx.fresh) {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + d(i);
-  } else {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] += d(i);
-  }
+  add_to_grad(gx, n, [&](int64_t i) { return g[i] * ((bits[i >> 6] >> (i & 63)) & 1 ? 1.f : 0.f); });
 #endif
 }
 
@@ -184,26 +166,32 @@ inline __m512 gelu_derivative_vec(__m512 v, __m512 e) {
   return _mm512_add_ps(cdf, _mm512_mul_ps(v, pdf));
 }
 
-// y (n) = 0.5 x (1 + erf(x / sqrt 2)); d (n) = gelu'(x) too where d is non-null.
-void gelu_forward_mvec(const float* x, float* y, int64_t n, float* d) {
-  for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
-    const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
-    const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-    const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
-    _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
-    if (d) _mm512_mask_storeu_ps(d + i, m, gelu_derivative_vec(v, e));
-  });
+// erf(v / sqrt 2) of the lanes m of x.
+inline __m512 erf_scaled(const float* x, __mmask16 m, __m512& v) {
+  v = _mm512_maskz_loadu_ps(m, x);
+  return _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
 }
 
-// gx (n) += g (n) gelu'(x) (gx = 0 + g gelu'(x) when gx is fresh).
+// The lanes m of y = 0.5 x (1 + erf(x / sqrt 2)) and, where d is non-null, of d = gelu'(x).
+inline void gelu_lanes(const float* x, __mmask16 m, float* y, float* d) {
+  __m512 v;
+  const __m512 e = erf_scaled(x, m, v);
+  const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
+  _mm512_mask_storeu_ps(y, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
+  if (d) _mm512_mask_storeu_ps(d, m, gelu_derivative_vec(v, e));
+}
+
+// y (n) = gelu(x); d (n) = gelu'(x) too where d is non-null.
+void gelu_forward_mvec(const float* x, float* y, int64_t n, float* d) {
+  for_each_lane_group(n, [&](int64_t i, __mmask16 m) { gelu_lanes(x + i, m, y + i, d ? d + i : nullptr); });
+}
+
+// gx (n) += g (n) gelu'(x) (add_to_grad16: = 0 + that where fresh).
 void gelu_backward_mvec(const float* g, const float* x, int64_t n, autograd::GradSlot gx) {
   for_each_lane_group(n, [&](int64_t i, __mmask16 m) {
-    const __m512 v = _mm512_maskz_loadu_ps(m, x + i);
-    const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-    const __m512 p = _mm512_mul_ps(_mm512_maskz_loadu_ps(m, g + i), gelu_derivative_vec(v, e));
-    _mm512_mask_storeu_ps(
-        gx.data + i, m,
-        _mm512_add_ps(gx.fresh ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(m, gx.data + i), p));
+    __m512 v;
+    const __m512 e = erf_scaled(x + i, m, v);
+    add_to_grad16(gx, i, m, _mm512_mul_ps(_mm512_maskz_loadu_ps(m, g + i), gelu_derivative_vec(v, e)));
   });
 }
 
@@ -218,14 +206,8 @@ void detail::gelu_forward_bf16(const float* x, uint16_t* y16, int64_t n, float* 
   for (int64_t b = 0; b < nb; ++b) {
     alignas(64) float y[kGeluBlock];  // one block's fp32 values, rounded while still in L1
     const int64_t i0 = b * kGeluBlock, len = std::min(kGeluBlock, n - i0);
-    for (int64_t i = 0; i < len; i += 16) {
-      const __mmask16 m = lanes(len - i);
-      const __m512 v = _mm512_maskz_loadu_ps(m, x + i0 + i);
-      const __m512 e = _ZGVeN16v_erff(_mm512_mul_ps(v, _mm512_set1_ps(kInvSqrt2)));
-      const __m512 h = _mm512_mul_ps(_mm512_set1_ps(0.5f), v);
-      _mm512_mask_storeu_ps(y + i, m, _mm512_add_ps(h, _mm512_mul_ps(h, e)));
-      if (d) _mm512_mask_storeu_ps(d + i0 + i, m, gelu_derivative_vec(v, e));
-    }
+    for (int64_t i = 0; i < len; i += 16)
+      gelu_lanes(x + i0 + i, lanes(len - i), y + i, d ? d + i0 + i : nullptr);
     tensor::to_bf16_as_packed(y, y16 + i0, len);
   }
 }
@@ -261,16 +243,9 @@ void detail::gelu_backward(const float* g, const float* x, int64_t n, autograd::
 }
 #endif
 
-// dst (n) += g (n) d (n) (dst = 0 + g d when dst is fresh).
+// dst (n) += g (n) d (n) (add_to_grad: = 0 + that where fresh).
 void detail::scale_into(const float* g, const float* d, int64_t n, autograd::GradSlot dst) {
-  float* out = dst.data;
-  if (dst.fresh) {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] = 0.f + g[i] * d[i];
-  } else {
-    M2C_PARALLEL_FOR_IF(n >= kParallelElems)
-    for (int64_t i = 0; i < n; ++i) out[i] += g[i] * d[i];
-  }
+  add_to_grad(dst, n, [&](int64_t i) { return g[i] * d[i]; });
 }
 
 Var gelu(const Var& a) {

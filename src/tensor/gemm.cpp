@@ -996,16 +996,22 @@ bool packed_in_parallel(double flops) {
 }
 #endif
 
-// The fp32 product of fp32 operands (the kernel above, or Eigen over a fixed grid of blocks).
+// The fp32 product of fp32 operands (the kernel above, or Eigen over a fixed grid of blocks);
+// bias (N, beta 0): C = bias + alpha op(A) op(B), as packed_gemm.
 void gemm_f32(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc,
+              const float* bias) {
   const double flops = 2.0 * M * N * K;
 #if M2C_GEMM_PACKED
   // Packed kernel: no element's summation order depends on the split, so the work is shared
   // by whatever threads there are.
   packed_gemm(packed_in_parallel(flops), false, ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C,
-              ldc);
+              ldc, nullptr, bias);
 #else
+  if (bias) {  // the rows filled with the bias, then accumulated into
+    for (int64_t r = 0; r < M; ++r) std::copy_n(bias, N, C + r * ldc);
+    beta = 1.f;
+  }
   // Eigen: the grid is a function of the shape only. Split the larger output dim into nblk parts
   // (aligned to 16 columns / 8 rows, each >= 64 wide), more parts for bigger products.
   const bool split_cols = N >= M;
@@ -1208,38 +1214,19 @@ void gemm_im2col(bool trans_b, int64_t M, int64_t N, int64_t Kd, float alpha, Ge
 #endif
 }
 
-void gemm_bias(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
-               int64_t lda, GemmIn B, int64_t ldb, const float* bias, float* C, int64_t ldc,
-               Precision prec) {
-  M2C_CHECK(bias != nullptr, "gemm_bias: null bias");
-  check_args(ta, tb, M, N, K, lda, ldb, ldc);
-  if (M == 0 || N == 0) return;
-  check_in(A, B, K);
-#if M2C_GEMM_PACKED
-  // Both precisions run the packed kernel, which adds the bias as it stores the first chunk.
-  const bool bf16 = run_bf16(prec);
-  std::vector<float> wa, wb;
-  if (!bf16) {
-    A = fp32_view(A, ta ? K : M, ta ? M : K, lda, wa);
-    B = fp32_view(B, tb ? N : K, tb ? K : N, ldb, wb);
-  }
-  packed_gemm(packed_in_parallel(2.0 * M * N * K), bf16, ta, tb, M, N, K, alpha, A, lda, B, ldb,
-              0.f, C, ldc, nullptr, bias);
-#else
-  for (int64_t r = 0; r < M; ++r) std::copy_n(bias, N, C + r * ldc);
-  gemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, 1.f, C, ldc, prec);
-#endif
-}
+namespace {
 
-void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A, int64_t lda,
-          GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc, Precision prec) {
+// gemm and gemm_bias: C (M, N) = alpha op(A) op(B) + (bias ? bias in every row : beta C).
+void gemm_any(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A, int64_t lda,
+              GemmIn B, int64_t ldb, float beta, const float* bias, float* C, int64_t ldc,
+              Precision prec) {
   check_args(ta, tb, M, N, K, lda, ldb, ldc);
   if (M == 0 || N == 0) return;
   check_in(A, B, K);
 #if M2C_GEMM_PACKED
   if (run_bf16(prec)) {
     packed_gemm(packed_in_parallel(2.0 * M * N * K), true, ta, tb, M, N, K, alpha, A, lda, B, ldb,
-                beta, C, ldc);
+                beta, C, ldc, nullptr, bias);
     return;
   }
 #else
@@ -1248,7 +1235,21 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn
   std::vector<float> wa, wb;
   const float* a = fp32_view(A, ta ? K : M, ta ? M : K, lda, wa);
   const float* b = fp32_view(B, tb ? N : K, tb ? K : N, ldb, wb);
-  gemm_f32(ta, tb, M, N, K, alpha, a, lda, b, ldb, beta, C, ldc);
+  gemm_f32(ta, tb, M, N, K, alpha, a, lda, b, ldb, beta, C, ldc, bias);
+}
+
+}  // namespace
+
+void gemm_bias(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A,
+               int64_t lda, GemmIn B, int64_t ldb, const float* bias, float* C, int64_t ldc,
+               Precision prec) {
+  M2C_CHECK(bias != nullptr, "gemm_bias: null bias");
+  gemm_any(ta, tb, M, N, K, alpha, A, lda, B, ldb, 0.f, bias, C, ldc, prec);
+}
+
+void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, GemmIn A, int64_t lda,
+          GemmIn B, int64_t ldb, float beta, float* C, int64_t ldc, Precision prec) {
+  gemm_any(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, nullptr, C, ldc, prec);
 }
 
 }  // namespace m2c::tensor
